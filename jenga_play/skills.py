@@ -47,6 +47,7 @@ jaw readings, the block's final pose, and how far every other block moved in the
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -1016,10 +1017,12 @@ def choose_exit_end(world: JengaWorld, name: str) -> int:
 
     level, slot = parse_block_name(name)
     spec = world.spec
+    levels = world.levels
+    spec = dataclasses.replace(spec, levels=levels)
     occupancy = [
-        [1 if f"L{lv}S{sl}" in world.present else 0 for sl in range(3)] for lv in range(spec.levels)
+        [1 if f"L{lv}S{sl}" in world.present else 0 for sl in range(3)] for lv in range(levels)
     ]
-    if level + 1 >= spec.levels or not any(occupancy[level + 1]):
+    if level + 1 >= levels or not any(occupancy[level + 1]):
         return 1
     state = TowerState.from_block_dims(
         world.dims,
@@ -1297,7 +1300,9 @@ def place_on_top(
         The robot.
     name : str
         A block that is not in the tower (parked by an extraction or by
-        :meth:`render.world.JengaWorld.remove_block`). It keeps its name wherever it goes.
+        :meth:`render.world.JengaWorld.remove_block`). Once placed it takes the name of its
+        new slot (:meth:`render.world.JengaWorld.rename_block`); the result keeps the old
+        name in ``block``.
     level, slot : int, optional
         Where it goes; by default :func:`next_place_slot`.
 
@@ -1311,12 +1316,20 @@ def place_on_top(
     w = robot.world
     if level is None or slot is None:
         level, slot = next_place_slot(w)
-    if not (0 <= slot <= 2 and 0 <= level < w.spec.levels):
-        raise SkillError(f"no slot L{level}S{slot} in a tower of {w.spec.levels} levels")
+    if not (0 <= slot <= 2 and 0 <= level <= w.levels):
+        raise SkillError(
+            f"no slot L{level}S{slot} on a tower of {w.levels} levels (the top is L{w.levels - 1})"
+        )
     if name in w.present:
         raise SkillError(f"{name} is in the tower: take it out first")
+    target = f"L{level}S{slot}"
+    if target in w.present:
+        raise SkillError(f"slot {target} is taken")
     with _running(robot, name):
-        return _place(robot, name, level, slot)
+        result = _place(robot, name, level, slot)
+    if result.outcome == "placed" and name != target and name in w.present:
+        w.rename_block(name, target)
+    return result
 
 
 def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:

@@ -138,7 +138,7 @@ def face_corners_world(world: JengaWorld, face_levels: int | None = None) -> np.
     level's blocks), so the face homography matches the real, dispersed tower.
     """
     spec = world.spec
-    levels = spec.levels if face_levels is None else face_levels
+    levels = world.levels if face_levels is None else face_levels
     tops = []
     for name in world.present:
         level, _ = parse_block_name(name)
@@ -215,7 +215,7 @@ def render_frame(
         "occupancy": occupancy_of(world),
         "blocks": block_truth(world, camera, labels, face=face, unoccluded=unoccluded),
     }
-    return Frame(image, depth, labels, camera, truth, corners, world.spec.levels, face_size, top_px)
+    return Frame(image, depth, labels, camera, truth, corners, world.levels, face_size, top_px)
 
 
 def _labels(world: JengaWorld, seg: np.ndarray) -> np.ndarray:
@@ -258,7 +258,7 @@ def occupancy_of(world: JengaWorld) -> list[list[int]]:
     """The true occupancy matrix, ``occupancy[level][slot]``."""
     return [
         [1 if block_name(level, slot) in world.present else 0 for slot in range(SLOTS)]
-        for level in range(world.spec.levels)
+        for level in range(world.levels)
     ]
 
 

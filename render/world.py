@@ -11,6 +11,7 @@ Every world owns its own physics client, so several worlds can live in one proce
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import tempfile
 from collections.abc import Callable, Iterable, Sequence
@@ -21,6 +22,7 @@ import numpy as np
 
 from jenga_vision.errors import ImpossibleTowerError, JengaError
 from jenga_vision.tower import (
+    BlockDims,
     BlockPlacement,
     DispersionConfig,
     TowerSpec,
@@ -192,9 +194,9 @@ class JengaWorld:
         self.physics = physics
         if occupancy is not None:
             validate_occupancy(occupancy, levels=spec.levels)
-        self.dims = draw_block_dims(spec, seed=seed, dispersion=dispersion)
+        drawn = draw_block_dims(spec, seed=seed, dispersion=dispersion)
         self.placements: dict[str, BlockPlacement] = {
-            p.name: p for p in stack_tower(spec, self.dims, occupancy=occupancy)
+            p.name: p for p in stack_tower(spec, drawn, occupancy=occupancy)
         }
         self._tmp = tempfile.TemporaryDirectory(prefix="jenga-world-")
         self.asset_dir = Path(self._tmp.name)
@@ -353,6 +355,44 @@ class JengaWorld:
             self.close()
 
     # ----------------------------------------------------------------- queries
+    @property
+    def dims(self) -> list[BlockDims]:
+        """Every block's size and mass, named by the slot it stands in now."""
+        return [p.dims for p in self.placements.values()]
+
+    @property
+    def levels(self) -> int:
+        """How many levels the tower has now: the built ones plus any placed on top.
+
+        ``spec.levels`` stays the height the tower was built with.
+        """
+        return max((parse_block_name(n)[0] for n in self.present), default=-1) + 1
+
+    def rename_block(self, old: str, new: str) -> None:
+        """Name a block after the slot it stands in now (a block placed on top).
+
+        A block is known by its slot, ``L{level}S{slot}``: frames label it by that name,
+        ground truth and the force model read its level and slot from it. When the robot
+        puts an extracted block on top, the block takes the name of its new slot.
+        """
+        body = self._check_block(old)
+        level, slot = parse_block_name(new)
+        if new in self.block_ids:
+            raise JengaError(f"cannot rename {old} to {new}: {new} is another block")
+        self.block_ids[new] = self.block_ids.pop(old)
+        self._name_of[body] = new
+        placement = self.placements.pop(old)
+        dims = dataclasses.replace(placement.dims, name=new, level=level, slot=slot)
+        # Where it stands now becomes its built pose (what restore_block puts it back to).
+        pos, orn = self.client.getBasePositionAndOrientation(body)
+        yaw = self.client.getEulerFromQuaternion(orn)[2]
+        self.placements[new] = BlockPlacement(dims, tuple(map(float, pos)), float(yaw))
+        if old in self.present:
+            self.present.discard(old)
+            self.present.add(new)
+        if old in self.reference:
+            self.reference[new] = self.reference.pop(old)
+
     def name_of(self, body_id: int) -> str | None:
         """The block or scene name of a pybullet body id."""
         return self._name_of.get(body_id)
