@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from jenga_play import skills
+from jenga_play.world_recording import WorldRecorder
 from jenga_vision.errors import JengaError
 from jenga_vision.tower import DispersionConfig, TowerSpec, parse_block_name
 
@@ -90,7 +91,7 @@ def run_extract(args: argparse.Namespace) -> int:
         dispersion=None if args.no_dispersion else DispersionConfig(),
     )
     try:
-        recorder = _RrdRecorder(robot, args.rrd) if args.rrd else None
+        recorder = WorldRecorder.to_file(robot, args.rrd) if args.rrd else None
         progress = None if args.quiet else _Progress(robot)
         try:
             result = skills.extract(robot, args.name, max_force_N=args.max_force)
@@ -169,97 +170,3 @@ class _Progress:
         self.bar.close()
         if self in self.robot.observers:
             self.robot.observers.remove(self)
-
-
-class _RrdRecorder:
-    """Logs the tower, the arm and the turntable as boxes, and the forces, to a .rrd file."""
-
-    def __init__(self, robot: skills.Robot, path: str, *, every: int = 8) -> None:
-        import rerun as rr
-
-        self.rr = rr
-        self.robot = robot
-        self.path = path
-        self.every = every
-        self.count = 0
-        self.rec = rr.RecordingStream("robot-jenga-extract")
-        try:
-            self.rec.save(path)
-        except Exception as exc:  # rerun raises its own error types
-            raise JengaError(f"cannot write {path}: {exc}") from exc
-        w = robot.world
-        c = w.client
-        self.arm_boxes = []
-        for shape in c.getVisualShapeData(robot.arm.body):
-            link, geom, dims = shape[1], shape[2], shape[3]
-            if geom == 3:  # GEOM_BOX
-                self.arm_boxes.append((link, np.asarray(dims) / 2.0))
-        self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        self._log_frame()
-        robot.observers.append(self)
-
-    def __call__(self, robot: skills.Robot) -> None:
-        self.count += 1
-        if self.count % self.every == 0:
-            self._log_frame()
-
-    def _log_frame(self) -> None:
-        rr, w, c = self.rr, self.robot.world, self.robot.world.client
-        self.rec.set_time("sim", duration=w.time_s)
-        names = sorted(w.present)
-        if names:
-            poses = [w.block_pose(n) for n in names]
-            half = [w.placements[n].dims.half_extents_m for n in names]
-            self.rec.log(
-                "world/tower",
-                rr.Boxes3D(
-                    half_sizes=half,
-                    centers=[p for p, _ in poses],
-                    quaternions=[rr.Quaternion(xyzw=q) for _, q in poses],
-                    colors=[[205, 160, 105]] * len(names),
-                    labels=names,
-                ),
-            )
-        centers, quats, halves = [], [], []
-        for link, half_size in self.arm_boxes:
-            if link == -1:
-                pos, orn = c.getBasePositionAndOrientation(self.robot.arm.body)
-            else:
-                st = c.getLinkState(self.robot.arm.body, link, computeForwardKinematics=1)
-                pos, orn = st[0], st[1]
-            centers.append(pos)
-            quats.append(rr.Quaternion(xyzw=orn))
-            halves.append(half_size)
-        self.rec.log(
-            "world/arm",
-            rr.Boxes3D(
-                half_sizes=halves,
-                centers=centers,
-                quaternions=quats,
-                colors=[[70, 70, 80]] * len(halves),
-            ),
-        )
-        table = self.robot.turntable
-        st = c.getLinkState(table.body, table.joint, computeForwardKinematics=1)
-        a = table.config.half_size_m
-        self.rec.log(
-            "world/turntable",
-            rr.Boxes3D(
-                half_sizes=[[a, a, table.config.height_m / 2]],
-                centers=[st[0]],
-                quaternions=[rr.Quaternion(xyzw=st[1])],
-                colors=[[140, 50, 40]],
-            ),
-        )
-
-    def finish(self, result: skills.SkillResult) -> None:
-        """Log the force series and write the file."""
-        rr = self.rr
-        for t, f, m in zip(result.times_s, result.force_N, result.model_force_N, strict=True):
-            self.rec.set_time("sim", duration=float(t))
-            self.rec.log("force/measured_N", rr.Scalars(float(f)))
-            self.rec.log("force/mu_N_N", rr.Scalars(float(m)))
-        self._log_frame()
-        if self in self.robot.observers:
-            self.robot.observers.remove(self)
-        self.rec.flush()

@@ -889,6 +889,10 @@ def _finish(
     """Watch the tower for ``hold_s`` and gather the result."""
     w = robot.world
     collapsed = "falling" in reason
+    if rec.name in w.present:
+        # The skill moved this block on purpose (a pull stopped half-way, a placement): the
+        # tower is judged by the others.
+        w.reference[rec.name] = w.block_pose(rec.name)
     if not collapsed and robot.config.hold_s > 0:
         verdict = w.watch(robot.config.hold_s, stop_at_rest=False)
         if verdict.collapsed:

@@ -137,6 +137,7 @@ class Turntable:
         c.changeDynamics(self.body, -1, activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING)
         world.add_body("turntable", self.body)
         world.ground_names.add("turntable")
+        world.tower_yaw_rad = self.angle_rad
         self._hold(0.0)
 
     def _table_top(self, table: int) -> float:

@@ -210,6 +210,9 @@ class JengaWorld:
         self.ground_names: set[str] = {"table"}
         # Called before every physics step (an arm's sensor springs apply their forces there).
         self.step_hooks: list[Callable[[], None]] = []
+        # The tower frame's yaw in the world (rad): a turntable under the tower sets this, so
+        # that pulls and faces follow the tower as it turns.
+        self.tower_yaw_rad: Callable[[], float] = lambda: 0.0
         self._build_scene()
         self.block_ids: dict[str, int] = {}
         self._mesh_path = write_block_mesh(self.asset_dir / "block.obj") if visual else None
@@ -695,7 +698,8 @@ class JengaWorld:
             Pull speed.
         direction : {-1, 1}
             Along -axis or +axis: -1 pulls even-level blocks out of the front face and
-            odd-level blocks to the left.
+            odd-level blocks to the left (in the tower frame: on a turned turntable the
+            pull turns with the tower).
         across : bool
             Slide a side block out sideways, across its long axis and away from the centre
             (Kimura et al.'s direction B, which puts no turning moment on the blocks above);
@@ -743,6 +747,10 @@ class JengaWorld:
         else:
             axis = along * direction
             travel = placement.dims.length_m
+        yaw = self.tower_yaw_rad()
+        if yaw:
+            c, s_ = math.cos(yaw), math.sin(yaw)
+            axis = np.array([c * axis[0] - s_ * axis[1], s_ * axis[0] + c * axis[1], 0.0])
         if distance_m is None:
             distance_m = travel + 0.005
         with self._solver_iterations(solver_iterations):

@@ -1,0 +1,676 @@
+"""One game of Jenga: perceive, decide, act, judge, until the tower falls or no move is left.
+
+The loop (issue 7):
+
+1. **Perceive** — the robot looks at the tower with its cameras and the localization pipeline
+   (:mod:`jenga_play.perception`) and builds the tower's occupancy from what it saw. With
+   ``perception="truth"`` the simulator's occupancy is used instead (a labelled comparison,
+   never the headline result).
+2. **Decide** — the strategy (:mod:`jenga_play.strategies`) ranks blocks on the perceived
+   tower and gives each the force and motion limits its pull is aborted at; strategies that
+   use it ask the Removal Feasibility Planner (:mod:`jenga_play.feasibility`) first.
+3. **Act** — the arm's skill (:mod:`jenga_play.skills`) extracts the block while the wrist's
+   force sensor and the overhead camera's motion monitor (:mod:`jenga_play.pull_watch`) watch;
+   an abort goes back to the strategy, which tries the next block. An extracted block is put
+   on top (or dropped aside, as the protocol says).
+4. **Judge** — the world's collapse test after every attempt (a block past the fall limits or
+   resting displaced, or a block fallen from its level); the game ends when the tower has
+   collapsed, when no candidate is left, or at the protocol's limits.
+
+In ``versus`` games an opponent (:mod:`jenga_play.opponents`) takes every other turn with a
+hand: a physics pull and an exact placement on top.
+
+Every attempt is reported to ``on_attempt`` as a JSON-able dict (the ``attempts.jsonl``
+record) the moment it ends, so a runner can write it before the next one starts.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from jenga_play import skills
+from jenga_play.feasibility import FeasibilityConfig, FeasibilityPlanner
+from jenga_play.pull_watch import PullWatch, PullWatchConfig, TruthWatch
+from jenga_play.rules import legal_moves, place_slot
+from jenga_play.skills import Robot, SkillConfig, SkillError
+from jenga_play.strategies import Choice, Strategy, View, make_strategy
+from jenga_vision.errors import JengaError
+from jenga_vision.tower import DispersionConfig, TowerSpec, parse_block_name
+
+__all__ = ["Game", "GameConfig", "TrialResult", "play"]
+
+_PROFILE_POINTS = 80
+
+
+@dataclass(frozen=True)
+class GameConfig:
+    """One game's tower, rules and limits.
+
+    Parameters
+    ----------
+    levels : int
+        Levels of the tower as built.
+    dispersion : bool
+        Realistic block dispersion (heights, masses, sizes); False builds nominal blocks.
+    prepull : int
+        Wang et al.'s protocol: one side block of each of the levels 1..``prepull`` is pulled
+        out ``prepull_m`` before the game (0: none); the side is drawn per level from the seed.
+    prepull_m : float
+        How far those blocks stick out.
+    only_prepulled : bool
+        The robot may take only the pre-pulled blocks (Wang et al.'s trials).
+    place_on_top : bool
+        Put each extracted block on top (Kimura et al.) or drop it aside (Wang et al.).
+    perception : {"vision", "truth"}
+        Where the robot's view of the tower comes from.
+    perceive_every_turn : bool
+        Look again at the start of every turn (otherwise after every change the robot did
+        not make itself, i.e. after an opponent's move, and at the start).
+    max_attempts, max_turns : int
+        Limits of one game (a turn is one block out, by either player).
+    max_wall_s : float
+        Wall-time limit of one game; the game ends (not collapsed) when it is reached.
+    judge_s : float
+        How long the tower is watched after each attempt before it is judged.
+    max_rounds : int
+        At most this many relaxations of a strategy's limits in one turn.
+    pull_watch : PullWatchConfig
+        The overhead camera during pulls.
+    feasibility : FeasibilityConfig
+        The Removal Feasibility Planner.
+    skills : SkillConfig
+        The arm's skills.
+    opponent : str or None
+        ``"random"`` or ``"greedy"`` for a versus game (the opponent moves second).
+    """
+
+    levels: int = 18
+    dispersion: bool = True
+    prepull: int = 0
+    prepull_m: float = 0.005
+    only_prepulled: bool = False
+    place_on_top: bool = True
+    perception: str = "vision"
+    perceive_every_turn: bool = True
+    max_attempts: int = 400
+    max_turns: int = 200
+    max_wall_s: float = math.inf
+    judge_s: float = 0.5
+    max_rounds: int = 6
+    pull_watch: PullWatchConfig = field(default_factory=PullWatchConfig)
+    feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
+    skills: SkillConfig = field(default_factory=SkillConfig)
+    opponent: str | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.levels, int) and 3 <= self.levels <= 18):
+            raise JengaError(f"levels must be between 3 and 18, got {self.levels!r}")
+        if not (0 <= self.prepull <= self.levels - 1):
+            raise JengaError(f"prepull must be between 0 and {self.levels - 1}")
+        if self.perception not in ("vision", "truth"):
+            raise JengaError(f"perception must be 'vision' or 'truth', got {self.perception!r}")
+        if self.opponent not in (None, "random", "greedy"):
+            raise JengaError(f"opponent must be 'random' or 'greedy', got {self.opponent!r}")
+        if self.max_attempts < 1 or self.max_turns < 1 or not self.max_wall_s > 0:
+            raise JengaError("max_attempts, max_turns and max_wall_s must be positive")
+
+    def to_dict(self) -> dict:
+        """JSON form (for summary.json)."""
+        out = asdict(self)
+        out["max_wall_s"] = None if math.isinf(self.max_wall_s) else self.max_wall_s
+        sk = out["skills"]
+        sk["max_force_N"] = None if math.isinf(self.skills.max_force_N) else sk["max_force_N"]
+        return out
+
+
+@dataclass
+class TrialResult:
+    """What one game came to (a ``trials`` entry of summary.json)."""
+
+    seed: int
+    attempts: int = 0
+    extracted: int = 0
+    aborts: int = 0
+    aborts_motion: int = 0
+    aborts_force: int = 0
+    rejected_feasibility: int = 0
+    failed: int = 0
+    collapsed: bool = False
+    final_levels: int = 0
+    placed: int = 0
+    end_reason: str = ""
+    wall_s: float = 0.0
+    sim_s: float = 0.0
+    loser: str | None = None
+    opponent_moves: int = 0
+    perception_cell_errors: int = 0
+    perception_looks: int = 0
+    strategy_state: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON form: the DESIGN.md keys first."""
+        d = asdict(self)
+        d["wall_s"] = round(self.wall_s, 2)
+        d["sim_s"] = round(self.sim_s, 2)
+        return d
+
+
+def _downsample(t: np.ndarray, *series: np.ndarray, n: int = _PROFILE_POINTS) -> dict:
+    if len(t) == 0:
+        return {"t_s": [], "force_N": [], "model_force_N": []}
+    idx = np.unique(np.linspace(0, len(t) - 1, min(n, len(t))).round().astype(int))
+    keys = ("force_N", "model_force_N")
+    out = {"t_s": [round(float(v), 4) for v in t[idx]]}
+    for k, s in zip(keys, series, strict=True):
+        out[k] = [round(float(v), 5) for v in s[idx]]
+    return out
+
+
+def fallen_blocks(
+    robot: Robot, *, drop_m: float | None = None, tilt_deg: float = 15.0
+) -> list[str]:
+    """Blocks that have left their level: dropped by half a block or tipped past ``tilt_deg``.
+
+    The world's collapse test measures motion against the poses at the start of an attempt;
+    this one measures against where a block of that level belongs, so a tower that creeps
+    over several moves is still caught.
+    """
+    w = robot.world
+    h = w.spec.block_height_m
+    drop = h / 2.0 if drop_m is None else drop_m
+    out = []
+    for name in w.present:
+        level, _ = parse_block_name(name)
+        pos, orn = robot.block_pose_tower(name)
+        z_axis = np.asarray(w.client.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 2]
+        tilt = math.degrees(math.acos(min(1.0, abs(float(z_axis[2])))))
+        if pos[2] < (level + 0.5) * h - drop or tilt > tilt_deg:
+            out.append(name)
+    return sorted(out)
+
+
+class Game:
+    """A game on a robot's world (see the module docstring).
+
+    Parameters
+    ----------
+    robot : Robot
+        Built with ``visual=True`` when perception is ``"vision"``.
+    strategy : Strategy
+        The robot's strategy (fresh: strategies learn during a game).
+    config : GameConfig
+        Rules and limits.
+    seed : int
+        The trial's seed (the tower was built from it; the game's own draws come from it too).
+    on_attempt : callable, optional
+        Called with each attempt's record as soon as it ends.
+    observer : object, optional
+        A recorder with ``perceived(perception)``, ``choice(choice, view)``,
+        ``attempt(record, result, watch)`` and ``finish(trial)`` methods (all optional).
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        strategy: Strategy,
+        config: GameConfig,
+        *,
+        seed: int,
+        on_attempt: Callable[[dict], None] | None = None,
+        observer=None,
+        allowed: frozenset[str] | None = None,
+        exit_ends: dict[str, int] | None = None,
+    ) -> None:
+        self.robot = robot
+        self.strategy = strategy
+        self.config = config
+        self.seed = seed
+        self.rng = np.random.default_rng([seed, 7])
+        self.on_attempt = on_attempt
+        self.observer = observer
+        self.allowed = allowed
+        self.exit_ends = dict(exit_ends or {})
+        self.result = TrialResult(seed=seed)
+        self.planner = FeasibilityPlanner(robot.world.spec, config.feasibility)
+        self.occupancy: list[list[int]] | None = None
+        self._look_rng = np.random.default_rng([seed, 11])
+        self._perception_config = None
+        self._started = 0.0
+        self._opponent = None
+        if config.opponent is not None:
+            from jenga_play.opponents import make_opponent
+
+            self._opponent = make_opponent(config.opponent)
+
+    # ------------------------------------------------------------------ helpers
+    def _notify(self, method: str, *args) -> None:
+        fn = getattr(self.observer, method, None) if self.observer is not None else None
+        if fn is not None:
+            fn(*args)
+
+    def _true_occupancy(self) -> list[list[int]]:
+        w = self.robot.world
+        return [[1 if f"L{lv}S{s}" in w.present else 0 for s in range(3)] for lv in range(w.levels)]
+
+    def perceive(self) -> list[list[int]]:
+        """Look at the tower and set :attr:`occupancy` (perceived, or true with ``truth``)."""
+        truth = self._true_occupancy()
+        if self.config.perception == "truth":
+            self.occupancy = truth
+            return truth
+        from jenga_play.perception import perceive
+
+        kwargs = {} if self._perception_config is None else {"config": self._perception_config}
+        seen = perceive(self.robot, rng=self._look_rng, **kwargs)
+        self.result.perception_looks += 1
+        self.result.perception_cell_errors += int(seen.cell_errors)
+        self._notify("perceived", seen)
+        self.occupancy = [list(map(int, row)) for row in seen.occupancy]
+        self._last_perception = seen
+        return self.occupancy
+
+    def _elapsed(self) -> float:
+        return time.perf_counter() - self._started
+
+    def _out_of_budget(self) -> str | None:
+        r, c = self.result, self.config
+        if r.attempts >= c.max_attempts:
+            return f"attempt limit ({c.max_attempts}) reached"
+        if r.extracted + r.opponent_moves >= c.max_turns:
+            return f"turn limit ({c.max_turns}) reached"
+        if self._elapsed() >= c.max_wall_s:
+            return f"wall-time limit ({c.max_wall_s:.0f} s) reached"
+        return None
+
+    def _judge(self, result_collapsed: bool) -> tuple[bool, str]:
+        """Watch the tower and say whether it has collapsed."""
+        w = self.robot.world
+        if result_collapsed:
+            return True, "the tower fell during the attempt"
+        verdict = w.watch(self.config.judge_s)
+        if verdict.collapsed:
+            return True, (
+                f"the tower fell after the attempt ({verdict.worst_block} moved "
+                f"{verdict.max_drift_m * 1000:.1f} mm)"
+            )
+        fallen = fallen_blocks(self.robot)
+        if fallen:
+            return True, f"blocks left their levels: {', '.join(fallen[:4])}"
+        w.set_reference()
+        return False, ""
+
+    def _record(self, rec: dict) -> None:
+        rec.setdefault("trial", self.seed)
+        rec.setdefault("strategy", self.strategy.name)
+        rec["levels_after"] = self.robot.world.levels
+        if self.on_attempt is not None:
+            self.on_attempt(rec)
+
+    # ------------------------------------------------------------------ the robot's turn
+    def _attempt(self, choice: Choice, view: View) -> tuple[str, bool]:
+        """Try one choice; returns (outcome, collapsed)."""
+        robot, cfg, r = self.robot, self.config, self.result
+        w = robot.world
+        wall0, sim0 = time.perf_counter(), w.time_s
+        r.attempts += 1
+        rec: dict = {
+            "attempt": r.attempts,
+            "mover": "robot",
+            "block": choice.name,
+            "threshold_N": None if math.isinf(choice.max_force_N) else choice.max_force_N,
+            "motion_threshold_mm": (
+                None if math.isinf(choice.max_motion_mm) else choice.max_motion_mm
+            ),
+            "model_force_N": choice.model_force_N,
+            "why": choice.why,
+            "placed": False,
+            "collapsed": False,
+            "perception_cell_errors": None,
+        }
+        self._notify("choice", choice, view)
+        if self.strategy.uses_feasibility:
+            f = self.planner.check(view.occupancy, choice.name)
+            rec["feasibility"] = f.to_dict()
+            if not f.feasible:
+                rec.update(
+                    outcome="rejected_feasibility",
+                    reason=f"Removal Feasibility Planner: {f.reason}",
+                    peak_force_N=0.0,
+                    movement_mm=None,
+                    others_max_displacement_mm=0.0,
+                    wall_s=round(time.perf_counter() - wall0, 3),
+                    sim_s=0.0,
+                )
+                r.rejected_feasibility += 1
+                self.strategy.record(
+                    choice, "rejected_feasibility", movement_mm=None, peak_force_N=0.0
+                )
+                self._record(rec)
+                return "rejected_feasibility", False
+        w.set_reference()
+        # The motion monitor watches every pull (its figures are logged); it aborts only
+        # where the choice has a motion threshold.
+        if cfg.perception == "vision":
+            watch = PullWatch(
+                w,
+                choice.max_motion_mm,
+                config=cfg.pull_watch,
+                rng=np.random.default_rng([self.seed, r.attempts, 3]),
+            )
+        else:
+            watch = TruthWatch(w, choice.max_motion_mm, config=cfg.pull_watch)
+        try:
+            result = skills.extract(
+                robot,
+                choice.name,
+                max_force_N=choice.max_force_N,
+                should_abort=watch,
+                **({"end": self.exit_ends[choice.name]} if choice.name in self.exit_ends else {}),
+            )
+        except SkillError as exc:
+            # The robot's view was wrong (no block there): a failed attempt, the game goes on.
+            rec.update(
+                outcome="failed",
+                reason=f"no such block to grip: {exc}",
+                peak_force_N=0.0,
+                movement_mm=None,
+                others_max_displacement_mm=0.0,
+                wall_s=round(time.perf_counter() - wall0, 3),
+                sim_s=round(w.time_s - sim0, 3),
+            )
+            r.failed += 1
+            self.strategy.record(choice, "failed", movement_mm=None, peak_force_N=0.0)
+            self._record(rec)
+            return "failed", False
+        movement = None if watch is None or watch.frames < 2 else round(watch.max_movement_mm, 4)
+        if result.outcome == "extracted":
+            outcome = "extracted"
+        elif result.outcome == "aborted":
+            outcome = "aborted_motion" if watch is not None and watch.triggered else "aborted_force"
+        else:
+            outcome = "failed"
+        reason = watch.reason if outcome == "aborted_motion" else result.reason
+        if choice.name in w.present:
+            w.reference[choice.name] = w.block_pose(choice.name)
+        collapsed, why = self._judge(result.collapsed)
+        placed = None
+        if outcome == "extracted" and not collapsed and cfg.place_on_top:
+            placed = self._place(choice.name)
+            collapsed, why = placed[1], placed[2]
+        rec.update(
+            outcome=outcome,
+            reason=reason + (f"; {why}" if why else ""),
+            peak_force_N=round(float(result.peak_force_N), 5),
+            peak_model_force_N=round(float(result.peak_model_force_N), 5),
+            movement_mm=movement,
+            others_max_displacement_mm=round(result.others_max_displacement_m * 1000, 4),
+            placed=bool(placed and placed[0]),
+            place=None if placed is None else placed[3],
+            collapsed=collapsed,
+            wall_s=round(time.perf_counter() - wall0, 3),
+            sim_s=round(w.time_s - sim0, 3),
+            profile=_downsample(result.times_s, result.force_N, result.model_force_N),
+        )
+        if outcome == "extracted":
+            r.extracted += 1
+            r.placed += int(bool(placed and placed[0]))
+        elif outcome.startswith("aborted"):
+            r.aborts += 1
+            r.aborts_motion += outcome == "aborted_motion"
+            r.aborts_force += outcome == "aborted_force"
+        else:
+            r.failed += 1
+        self.strategy.record(
+            choice, outcome, movement_mm=movement, peak_force_N=float(result.peak_force_N)
+        )
+        self._notify("attempt", rec, result, watch)
+        self._record(rec)
+        return outcome, collapsed
+
+    def _place(self, name: str) -> tuple[bool, bool, str, dict]:
+        """Put the extracted block on top; (placed, collapsed, why, details)."""
+        robot = self.robot
+        occ = self.occupancy if self.occupancy is not None else self._true_occupancy()
+        # The robot's own bookkeeping: the block it just took is gone from where it was.
+        occ = [list(row) for row in occ]
+        lv, sl = parse_block_name(name)
+        if lv < len(occ):
+            occ[lv][sl] = 0
+        level, slot = place_slot(occ)
+        try:
+            res = skills.place_on_top(robot, name, level=level, slot=slot)
+        except SkillError:
+            # The perceived top was wrong: place where the top really is.
+            res = skills.place_on_top(robot, name)
+        details = {
+            "outcome": res.outcome,
+            "reason": res.reason,
+            "alignment": res.alignment,
+            "wall_slot": None,
+        }
+        collapsed, why = self._judge(res.collapsed)
+        if res.outcome != "placed" and not collapsed:
+            why = f"placing failed: {res.reason}"
+        return res.outcome == "placed", collapsed, why, details
+
+    def robot_turn(self) -> str | None:
+        """One turn of the robot: a block out (None) or why the game ends."""
+        cfg = self.config
+        if cfg.perceive_every_turn or self.occupancy is None:
+            self.perceive()
+        assert self.occupancy is not None
+        view = View(
+            tuple(tuple(row) for row in self.occupancy),
+            spec=self.robot.world.spec,
+            mu=self.robot.world.physics.mu,
+            allowed=self.allowed,
+        )
+        tried: set[str] = set()
+        rounds = 0
+        while True:
+            stop = self._out_of_budget()
+            if stop:
+                return stop
+            choices = [c for c in self.strategy.choices(view, self.rng) if c.name not in tried]
+            if not choices:
+                if rounds < cfg.max_rounds and self.strategy.next_round():
+                    rounds += 1
+                    tried.clear()
+                    continue
+                return "no candidate left"
+            choice = choices[0]
+            tried.add(choice.name)
+            outcome, collapsed = self._attempt(choice, view)
+            if collapsed:
+                self.result.collapsed = True
+                self.result.loser = "robot"
+                return "the tower collapsed"
+            if outcome == "extracted":
+                if not cfg.perceive_every_turn:
+                    self._own_move(choice.name)
+                return None
+
+    def _own_move(self, name: str) -> None:
+        """Update the robot's view by what it did itself (no new look)."""
+        assert self.occupancy is not None
+        lv, sl = parse_block_name(name)
+        self.occupancy[lv][sl] = 0
+        if self.config.place_on_top:
+            level, slot = place_slot(self.occupancy)
+            while len(self.occupancy) <= level:
+                self.occupancy.append([0, 0, 0])
+            self.occupancy[level][slot] = 1
+
+    def opponent_turn(self) -> str | None:
+        """One turn of the opponent; None or why the game ends."""
+        assert self._opponent is not None
+        robot, r = self.robot, self.result
+        wall0, sim0 = time.perf_counter(), robot.world.time_s
+        robot.world.set_reference()
+        move = self._opponent.move(robot, self.rng)
+        if move is None:
+            r.loser = "opponent"
+            return "the opponent has no move left"
+        r.opponent_moves += 1
+        collapsed, why = self._judge(move.collapsed)
+        rec = {
+            "attempt": r.attempts + r.opponent_moves,
+            "mover": "opponent",
+            "strategy": self._opponent.name,
+            "block": move.block,
+            "outcome": move.outcome,
+            "reason": move.reason + (f"; {why}" if why else ""),
+            "peak_force_N": round(move.peak_force_N, 5),
+            "movement_mm": None,
+            "others_max_displacement_mm": round(move.others_max_displacement_mm, 4),
+            "placed": move.placed,
+            "collapsed": collapsed,
+            "wall_s": round(time.perf_counter() - wall0, 3),
+            "sim_s": round(robot.world.time_s - sim0, 3),
+        }
+        self._record(rec)
+        # The robot did not see that move: it must look before its next turn.
+        self.occupancy = None
+        if collapsed:
+            r.collapsed = True
+            r.loser = "opponent"
+            return "the tower collapsed"
+        return None
+
+    # ------------------------------------------------------------------ the game
+    def play(self) -> TrialResult:
+        """Play until the tower falls, no move is left or a limit is reached."""
+        self._started = time.perf_counter()
+        sim0 = self.robot.world.time_s
+        r = self.result
+        try:
+            self.robot.world.set_reference()
+            end = None
+            robot_moves = True
+            while end is None:
+                if robot_moves or self._opponent is None:
+                    end = self.robot_turn()
+                else:
+                    end = self.opponent_turn()
+                if self._opponent is not None:
+                    robot_moves = not robot_moves
+                if end is None:
+                    end = self._out_of_budget()
+            if end == "no candidate left" and self._opponent is not None and r.loser is None:
+                r.loser = "robot"
+            r.end_reason = end
+        finally:
+            self.planner.close()
+        r.final_levels = self.robot.world.levels
+        r.wall_s = time.perf_counter() - self._started
+        r.sim_s = self.robot.world.time_s - sim0
+        r.strategy_state = self.strategy.state()
+        self._notify("finish", r)
+        return r
+
+
+# ----------------------------------------------------------------------------- set-up
+def prepull_blocks(
+    robot: Robot, levels: int, distance_m: float, rng: np.random.Generator
+) -> dict[str, int]:
+    """Wang et al.'s set-up: one side block of each of levels 1..``levels`` pulled out a little.
+
+    The side is drawn per level; each block is moved ``distance_m`` toward the end the arm will
+    grip it by, and the tower is settled. Returns each block's exit end (for the skill).
+    """
+    w = robot.world
+    ends: dict[str, int] = {}
+    for level in range(1, levels + 1):
+        name = f"L{level}S{int(rng.choice([0, 2]))}"
+        end = skills.choose_exit_end(w, name)
+        pos, orn = w.block_pose(name)
+        axis = np.asarray(w.client.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 0]
+        # The arm grips the block's -end end and pulls that way.
+        new = pos - end * axis * distance_m
+        w.client.resetBasePositionAndOrientation(w.block_ids[name], new.tolist(), orn)
+        ends[name] = end
+    w.set_reference()
+    w.settle(0.3)
+    return ends
+
+
+def build_robot(config: GameConfig, seed: int) -> Robot:
+    """The trial's world: the tower (dispersed or nominal), the turntable and the arm."""
+    spec = TowerSpec(levels=config.levels)
+    robot = Robot.build(
+        spec,
+        seed=seed,
+        dispersion=DispersionConfig() if config.dispersion else None,
+        visual=config.perception == "vision",
+        config=config.skills,
+        settle_s=0.5,
+    )
+    if config.perception == "vision":
+        from jenga_play.perception import prepare_look
+
+        prepare_look(robot, rng=np.random.default_rng([seed, 5]))
+    return robot
+
+
+def play(
+    strategy: str | Strategy,
+    config: GameConfig = GameConfig(),
+    *,
+    seed: int = 0,
+    on_attempt: Callable[[dict], None] | None = None,
+    observer=None,
+) -> TrialResult:
+    """Build the trial's tower and play one game on it.
+
+    Parameters
+    ----------
+    strategy : str or Strategy
+        A strategy name (``wang2009``, ``kimura2010``, ``combined``, ``random``) or a fresh
+        strategy object.
+    config : GameConfig
+        The protocol's tower, rules and limits.
+    seed : int
+        Builds the tower and drives every draw of the game.
+    on_attempt : callable, optional
+        Receives every attempt's record as it ends.
+    observer : object, optional
+        A recorder (see :class:`Game`).
+    """
+    strat = make_strategy(strategy) if isinstance(strategy, str) else strategy
+    robot = build_robot(config, seed)
+    try:
+        if observer is not None and hasattr(observer, "attach"):
+            observer.attach(robot)
+        ends: dict[str, int] = {}
+        allowed = None
+        if config.prepull:
+            ends = prepull_blocks(
+                robot, config.prepull, config.prepull_m, np.random.default_rng([seed, 13])
+            )
+            if config.only_prepulled:
+                allowed = frozenset(ends)
+        game = Game(
+            robot,
+            strat,
+            config,
+            seed=seed,
+            on_attempt=on_attempt,
+            observer=observer,
+            allowed=allowed,
+            exit_ends=ends,
+        )
+        return game.play()
+    finally:
+        robot.close()
+
+
+def legal_now(robot: Robot) -> list[str]:
+    """The legal moves of the tower as it truly stands (for opponents and tests)."""
+    w = robot.world
+    occ = [[1 if f"L{lv}S{s}" in w.present else 0 for s in range(3)] for lv in range(w.levels)]
+    return legal_moves(occ)

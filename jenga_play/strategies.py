@@ -1,0 +1,486 @@
+"""Which block to try next, and when to give up on it: the players' strategies.
+
+A strategy sees the tower as the robot perceived it (:class:`View`) and proposes, for one turn,
+an ordered list of :class:`Choice` s: a block and the limits its pull is aborted at (a force
+threshold, a tower-motion threshold). The game tries them in order; after each attempt it
+tells the strategy what happened (:meth:`Strategy.record`). When every choice of a turn was
+aborted, :meth:`Strategy.next_round` may relax the limits and the turn starts again from the
+first choice; when it cannot, no candidate is left and the game is over.
+
+- :class:`Wang2009` — Wang et al.'s Block Removal Planner: a decision table of the side blocks,
+  each with a movement threshold (initialised to a default, updated with the movement seen
+  on the block's last attempt) the blocks are ranked by; an aborted block is marked
+  unremovable until a neighbour of it comes out. Its Removal Feasibility Planner (a physics
+  check of the removal on a copy of the perceived tower) is run by the game
+  (``uses_feasibility``).
+- :class:`Kimura2010` — Kimura et al.'s static model: candidates ranked by the integrated
+  stability margin; a pull is aborted when the measured force exceeds the threshold (a
+  fraction of the model's expected pull force); when no candidate is below it the threshold is
+  raised slightly and the turn starts again (their section V-C).
+- :class:`Combined` — ours: the margins and the feasibility check rank, force and motion abort,
+  and what the probes felt (a loose or tight block) is carried over to the block's
+  level-mates.
+- :class:`RandomLegal` — Kröger et al.'s baseline: random legal blocks, with force and motion
+  aborts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from jenga_play.margins import MarginReport, rank_candidates
+from jenga_play.rules import legal_moves
+from jenga_play.tower_state import TowerState
+from jenga_vision.errors import JengaError
+from jenga_vision.tower import TowerSpec, parse_block_name
+
+__all__ = [
+    "STRATEGIES",
+    "Choice",
+    "Combined",
+    "Kimura2010",
+    "RandomLegal",
+    "Strategy",
+    "View",
+    "Wang2009",
+    "make_strategy",
+]
+
+#: Block-block friction of the default world (PhysicsConfig.mu); the model's mu.
+_MU = 0.213
+
+
+@dataclass(frozen=True)
+class View:
+    """The tower as a player sees it at the start of a turn.
+
+    Attributes
+    ----------
+    occupancy : tuple of tuple of int
+        ``occupancy[level][slot]``, perceived (or true, for a player that is given the truth).
+    spec : TowerSpec
+        The nominal block (perception cannot measure a block's height to micrometres, so the
+        model works with nominal blocks).
+    mu : float
+        The friction coefficient the model assumes.
+    allowed : frozenset of str or None
+        Blocks the protocol lets the player try (Wang et al.'s pre-pulled blocks); None: any.
+    """
+
+    occupancy: tuple[tuple[int, ...], ...]
+    spec: TowerSpec = field(default_factory=TowerSpec)
+    mu: float = _MU
+    allowed: frozenset[str] | None = None
+
+    @cached_property
+    def legal(self) -> list[str]:
+        """The legal moves (rules), restricted to ``allowed``."""
+        moves = legal_moves(self.occupancy)
+        if self.allowed is not None:
+            moves = [m for m in moves if m in self.allowed]
+        return moves
+
+    @cached_property
+    def margins(self) -> MarginReport | None:
+        """The static model's margins on the perceived tower (None if it cannot be solved)."""
+        try:
+            state = TowerState(
+                occupancy=[list(r) for r in self.occupancy],
+                block_length_m=self.spec.block_length_m,
+                block_width_m=self.spec.block_width_m,
+                block_height_m=self.spec.block_height_m,
+                mass_kg=self.spec.block_mass_kg,
+                mu=self.mu,
+                lateral_clearance_m=self.spec.lateral_clearance_m,
+            )
+            return rank_candidates(state)
+        except JengaError:
+            return None
+
+    @property
+    def loose_force_N(self) -> float:
+        """``mu m g``: the friction a block carrying nothing but itself pulls with."""
+        return self.mu * self.spec.block_mass_kg * 9.81
+
+
+@dataclass(frozen=True)
+class Choice:
+    """A block to try and the limits its pull is aborted at."""
+
+    name: str
+    max_force_N: float = math.inf
+    max_motion_mm: float = math.inf
+    model_force_N: float | None = None
+    why: str = ""
+
+    def to_dict(self) -> dict:
+        """JSON form (infinite limits as null)."""
+        return {
+            "name": self.name,
+            "max_force_N": None if math.isinf(self.max_force_N) else round(self.max_force_N, 5),
+            "max_motion_mm": (
+                None if math.isinf(self.max_motion_mm) else round(self.max_motion_mm, 4)
+            ),
+            "model_force_N": (None if self.model_force_N is None else round(self.model_force_N, 5)),
+            "why": self.why,
+        }
+
+
+class Strategy:
+    """The interface every strategy implements (see the module docstring)."""
+
+    name = "strategy"
+    #: Whether the game runs the Removal Feasibility Planner on each choice.
+    uses_feasibility = False
+
+    def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
+        """The blocks to try this turn, best first."""
+        raise NotImplementedError
+
+    def record(
+        self,
+        choice: Choice,
+        outcome: str,
+        *,
+        movement_mm: float | None,
+        peak_force_N: float,
+    ) -> None:
+        """Learn from an attempt (``outcome`` as in ``attempts.jsonl``)."""
+
+    def next_round(self) -> bool:
+        """Every choice of the turn was aborted: relax and try again (True) or give up."""
+        return False
+
+    def state(self) -> dict:
+        """What the strategy believes now (logged with each turn)."""
+        return {}
+
+
+def _neighbours(name: str) -> list[str]:
+    """The blocks of the same level and of the levels just above and below."""
+    level, slot = parse_block_name(name)
+    out = []
+    for lv in (level - 1, level, level + 1):
+        if lv < 0:
+            continue
+        for s in range(3):
+            if (lv, s) != (level, slot):
+                out.append(f"L{lv}S{s}")
+    return out
+
+
+# ----------------------------------------------------------------------------- Wang et al.
+@dataclass
+class _Entry:
+    threshold_mm: float
+    removable: bool = True
+    attempts: int = 0
+    last_movement_mm: float | None = None
+
+
+@dataclass
+class Wang2009(Strategy):
+    """Wang et al.'s Block Removal Planner (a decision table of side blocks).
+
+    Parameters
+    ----------
+    default_threshold_mm : float
+        The movement threshold a block starts with: the pull is aborted when the tower moves
+        more than this (measured by the vision motion monitor on the tower's top).
+    relax : float
+        After an abort the block's threshold becomes the movement seen times ``1 + relax``
+        (the movement was the block's own doing; the next attempt, after a neighbour came
+        out, allows that much).
+    max_threshold_mm : float
+        Thresholds never grow past this (the world calls 5 mm a collapse).
+    max_force_N : float
+        A safety limit on the pull force (Wang et al.'s servo arm had no force sensing; ours
+        keeps its hardware limit).
+    """
+
+    default_threshold_mm: float = 1.0
+    relax: float = 0.5
+    max_threshold_mm: float = 3.0
+    max_force_N: float = 1.5
+    table: dict[str, _Entry] = field(default_factory=dict)
+    name: str = "wang2009"
+    uses_feasibility: bool = True
+
+    def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
+        """Removable side blocks, least movement seen first (then from the top down)."""
+        sides = [m for m in view.legal if parse_block_name(m)[1] != 1]
+        for m in sides:
+            self.table.setdefault(m, _Entry(self.default_threshold_mm))
+        ready = [m for m in sides if self.table[m].removable]
+        ready.sort(
+            key=lambda m: (
+                self.table[m].last_movement_mm or 0.0,
+                self.table[m].attempts,
+                -parse_block_name(m)[0],
+                m,
+            )
+        )
+        return [
+            Choice(
+                m,
+                max_force_N=self.max_force_N,
+                max_motion_mm=self.table[m].threshold_mm,
+                why=f"decision table: threshold {self.table[m].threshold_mm:.2f} mm",
+            )
+            for m in ready
+        ]
+
+    def record(self, choice, outcome, *, movement_mm, peak_force_N) -> None:
+        """Update the table: aborted blocks wait for a neighbour; removals free neighbours."""
+        entry = self.table.setdefault(choice.name, _Entry(self.default_threshold_mm))
+        entry.attempts += 1
+        if movement_mm is not None:
+            entry.last_movement_mm = movement_mm
+        if outcome == "extracted":
+            self.table.pop(choice.name, None)
+            for n in _neighbours(choice.name):
+                if n in self.table:
+                    self.table[n].removable = True
+        elif outcome.startswith("aborted") or outcome == "rejected_feasibility":
+            entry.removable = False
+            if movement_mm is not None:
+                entry.threshold_mm = min(
+                    self.max_threshold_mm,
+                    max(entry.threshold_mm, movement_mm * (1.0 + self.relax)),
+                )
+
+    def next_round(self) -> bool:
+        """Try the blocks marked unremovable again, with their raised thresholds.
+
+        Only while some threshold can still grow; otherwise no candidate is left.
+        """
+        waiting = [e for e in self.table.values() if not e.removable]
+        if not any(e.threshold_mm < self.max_threshold_mm - 1e-9 for e in waiting):
+            return False
+        for e in waiting:
+            e.removable = True
+        return True
+
+    def state(self) -> dict:
+        """The decision table."""
+        return {
+            n: {
+                "threshold_mm": round(e.threshold_mm, 4),
+                "removable": e.removable,
+                "attempts": e.attempts,
+                "last_movement_mm": (
+                    None if e.last_movement_mm is None else round(e.last_movement_mm, 4)
+                ),
+            }
+            for n, e in sorted(self.table.items())
+        }
+
+
+# ----------------------------------------------------------------------------- Kimura et al.
+def _ranked(view: View) -> list[tuple[str, float, float]]:
+    """Legal blocks the model finds stable after removal: (name, margin, f_pull), best first."""
+    report = view.margins
+    legal = set(view.legal)
+    if report is None:
+        return [(m, 0.0, view.loose_force_N) for m in sorted(legal)]
+    rows = []
+    for b in report.blocks:
+        if b.name in legal and b.stable_after_removal:
+            margin = b.margin_N if math.isfinite(b.margin_N) else 1e9
+            rows.append((b.name, margin, float(b.pull_force_N)))
+    rows.sort(key=lambda r: (-r[1], r[0]))
+    return rows
+
+
+@dataclass
+class Kimura2010(Strategy):
+    """Kimura et al.'s force-threshold judgment on the static model's ranked candidates.
+
+    Parameters
+    ----------
+    threshold_scale : float
+        The pull is aborted when the measured force exceeds this times the model's
+        expected pull force ``f_pull`` (eq. 7) of the block.
+    floor_factor : float
+        The threshold is never below this times ``mu m g`` (a block carrying nothing).
+    raise_factor : float
+        When every candidate of a turn was aborted, the scale is multiplied by this.
+    max_scale : float
+        The scale is never raised beyond this; then no candidate is left.
+    """
+
+    threshold_scale: float = 0.5
+    floor_factor: float = 2.5
+    raise_factor: float = 1.2
+    max_scale: float = 1.2
+    name: str = "kimura2010"
+    uses_feasibility: bool = False
+    scale: float = field(default=math.nan, init=False)
+
+    def __post_init__(self) -> None:
+        self.scale = self.threshold_scale
+
+    def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
+        """The model's ranking, with the current force threshold."""
+        floor = self.floor_factor * view.loose_force_N
+        return [
+            Choice(
+                m,
+                max_force_N=max(floor, self.scale * f_pull),
+                model_force_N=f_pull,
+                why=f"margin {margin:.4f} N, f_pull {f_pull:.3f} N x {self.scale:.2f}",
+            )
+            for m, margin, f_pull in _ranked(view)
+        ]
+
+    def record(self, choice, outcome, *, movement_mm, peak_force_N) -> None:
+        """A success starts the next turn from the initial threshold again."""
+        if outcome == "extracted":
+            self.scale = self.threshold_scale
+
+    def next_round(self) -> bool:
+        """Raise the threshold slightly (section V-C), up to ``max_scale``."""
+        if self.scale >= self.max_scale - 1e-9:
+            return False
+        self.scale = min(self.max_scale, self.scale * self.raise_factor)
+        return True
+
+    def state(self) -> dict:
+        """The current threshold scale."""
+        return {"threshold_scale": round(self.scale, 4)}
+
+
+# ----------------------------------------------------------------------------- ours
+@dataclass
+class Combined(Strategy):
+    """Margins and feasibility rank; force and motion abort; probes teach the level-mates.
+
+    In a real (dispersed) tower a level's load goes through its thickest blocks: either the
+    centre carries the level above and the sides are loose, or the sides carry it and the
+    centre is loose. A probe that felt a block tight says the other kind of block of that
+    level is probably loose, and one that came out easily says its same-kind mate is too;
+    the ranking puts those first.
+
+    Parameters
+    ----------
+    loose_factor : float
+        The pull is aborted above this times ``mu m g`` (a loose block pulls at about 1.5x
+        that, a loaded one at several times).
+    raise_factor, max_factor : float
+        When every candidate was aborted, the factor grows by ``raise_factor`` up to
+        ``max_factor``.
+    motion_mm : float
+        Abort when the tower's top moves more than this.
+    """
+
+    loose_factor: float = 3.0
+    raise_factor: float = 1.25
+    max_factor: float = 4.7
+    motion_mm: float = 1.5
+    name: str = "combined"
+    uses_feasibility: bool = True
+    factor: float = field(default=math.nan, init=False)
+    felt: dict[str, str] = field(default_factory=dict, init=False)
+
+    def __post_init__(self) -> None:
+        self.factor = self.loose_factor
+
+    def _prior(self, name: str) -> int:
+        """0: known or inferred loose, 1: no evidence, 2: inferred tight, 3: felt tight."""
+        level, slot = parse_block_name(name)
+        if self.felt.get(name) == "tight":
+            return 3
+        mates = {s: self.felt.get(f"L{level}S{s}") for s in range(3) if s != slot}
+        same_kind = [v for s, v in mates.items() if (s == 1) == (slot == 1)]
+        other_kind = [v for s, v in mates.items() if (s == 1) != (slot == 1)]
+        if "loose" in same_kind or "tight" in other_kind:
+            return 0
+        if "tight" in same_kind or "loose" in other_kind:
+            return 2
+        return 1
+
+    def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
+        """Evidence first, then the model's margin."""
+        limit = self.factor * view.loose_force_N
+        ranked = _ranked(view)
+        order = {m: i for i, (m, _, _) in enumerate(ranked)}
+        rows = sorted(ranked, key=lambda r: (self._prior(r[0]), order[r[0]]))
+        return [
+            Choice(
+                m,
+                max_force_N=limit,
+                max_motion_mm=self.motion_mm,
+                model_force_N=f_pull,
+                why=f"prior {self._prior(m)}, margin {margin:.4f} N",
+            )
+            for m, margin, f_pull in rows
+        ]
+
+    def record(self, choice, outcome, *, movement_mm, peak_force_N) -> None:
+        """Remember what the probe felt."""
+        if outcome == "extracted":
+            self.felt[choice.name] = "loose"
+            self.factor = self.loose_factor
+        elif outcome == "aborted_force":
+            self.felt[choice.name] = "tight"
+
+    def next_round(self) -> bool:
+        """Allow a little more force, up to ``max_factor``; forget the tight marks."""
+        if self.factor >= self.max_factor - 1e-9:
+            return False
+        self.factor = min(self.max_factor, self.factor * self.raise_factor)
+        return True
+
+    def state(self) -> dict:
+        """The force factor and what the probes felt."""
+        return {"force_factor": round(self.factor, 4), "felt": dict(sorted(self.felt.items()))}
+
+
+# ----------------------------------------------------------------------------- baseline
+@dataclass
+class RandomLegal(Strategy):
+    """Kröger et al.'s baseline: random legal blocks, with force and motion aborts.
+
+    Parameters
+    ----------
+    force_factor : float
+        Abort above this times ``mu m g``.
+    motion_mm : float
+        Abort when the tower's top moves more than this.
+    """
+
+    force_factor: float = 4.0
+    motion_mm: float = 1.5
+    name: str = "random"
+    uses_feasibility: bool = False
+
+    def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
+        """The legal blocks in a random order."""
+        moves = list(view.legal)
+        rng.shuffle(moves)
+        limit = self.force_factor * view.loose_force_N
+        return [
+            Choice(m, max_force_N=limit, max_motion_mm=self.motion_mm, why="random") for m in moves
+        ]
+
+
+STRATEGIES = {
+    "wang2009": Wang2009,
+    "kimura2010": Kimura2010,
+    "combined": Combined,
+    "random": RandomLegal,
+}
+
+
+def make_strategy(name: str) -> Strategy:
+    """A fresh strategy by name (one per trial: strategies learn)."""
+    try:
+        return STRATEGIES[name]()
+    except KeyError:
+        raise JengaError(
+            f"unknown strategy {name!r}: choose one of {', '.join(sorted(STRATEGIES))}"
+        ) from None
