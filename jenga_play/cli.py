@@ -1,7 +1,8 @@
-"""The ``jenga-play`` command: the force model's margins now; skills, games and demos later.
+"""The ``jenga-play`` command: the force model's margins, skills, the papers' trials, a demo.
 
-Subcommands are argparse subparsers, each a ``_cmd_<name>(args) -> int`` function, so that
-later issues add ``extract``, ``trials`` and ``demo`` next to ``margins``. Every user-facing
+Subcommands are argparse subparsers, each a ``_cmd_<name>(args) -> int`` function: ``margins``
+here, ``extract`` (:mod:`jenga_play.cli_extract`), ``trials`` and ``demo``
+(:mod:`jenga_play.cli_trials`). Every user-facing
 failure is a :class:`jenga_vision.errors.JengaError` (or an unreadable file) and comes out as
 one line, ``jenga-play: error: ...``, with exit status 2.
 """
@@ -34,7 +35,10 @@ class _Parser(argparse.ArgumentParser):
 def _build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog=PROG,
-        description="Play Jenga the way Kimura et al. (2010) did: force model and margins.",
+        description=(
+            "Play Jenga the way Wang et al. (2009) and Kimura et al. (2010) did: the force "
+            "model's margins, the arm's skills, the papers' experiments and a demo game."
+        ),
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
@@ -58,6 +62,9 @@ def _build_parser() -> argparse.ArgumentParser:
     from jenga_play import cli_extract  # pybullet only once that command runs
 
     cli_extract.register(sub)
+    from jenga_play import cli_trials
+
+    cli_trials.register(sub)
     return parser
 
 

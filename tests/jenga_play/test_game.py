@@ -1,0 +1,154 @@
+"""The game loop, the feasibility planner, opponents and the trial runner, in the real world.
+
+Fast ones use small towers and the simulator's truth for the robot's eyes (the vision loop is
+in ``test_game_vision.py``); each builds real pybullet worlds and runs the real arm.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from jenga_play.feasibility import FeasibilityPlanner
+from jenga_play.game import GameConfig, fallen_blocks, play
+from jenga_play.opponents import place_exactly
+from jenga_play.skills import Robot
+from jenga_play.strategies import Choice, Strategy
+from jenga_play.trials import protocol_config, run_trials
+from jenga_vision.errors import JengaError
+from jenga_vision.tower import TowerSpec, full_occupancy
+
+
+def test_feasibility_planner_rejects_removals_that_fell_the_copy():
+    occ = full_occupancy(8)
+    occ[3] = [1, 1, 0]  # one side gone: the centre must stay
+    with FeasibilityPlanner(TowerSpec()) as planner:
+        ok = planner.check(occ, "L3S0")
+        assert ok.feasible, ok.reason  # the centre still carries the tower
+        bad = planner.check(occ, "L3S1")
+        assert not bad.feasible, bad.reason  # centre and side gone: the tower falls
+        assert planner.checks == 2
+        assert planner.check(occ, "L3S1") is bad  # cached
+        missing = planner.check(occ, "L3S2")
+        assert not missing.feasible and "not in the perceived tower" in missing.reason
+        impossible = [[1, 1, 1], [0, 0, 0], [1, 1, 1]]
+        assert "cannot stand" in planner.check(impossible, "L2S0").reason
+
+
+class _Scripted(Strategy):
+    """Tries the given blocks in order with the given limits, once each."""
+
+    name = "scripted"
+
+    def __init__(self, choices):
+        self._choices = list(choices)
+        self.seen = []
+
+    def choices(self, view, rng):
+        return [c for c in self._choices if c.name in view.legal]
+
+    def record(self, choice, outcome, *, movement_mm, peak_force_N):
+        self.seen.append((choice.name, outcome))
+        self._choices = [c for c in self._choices if c.name != choice.name]
+
+
+def test_a_short_game_extracts_places_aborts_and_logs_every_attempt():
+    # A 6-level tower: a tight side block with a tiny force limit is aborted; a loose centre
+    # block (seed 1's L2S1 is thinner than its sides) comes out and goes on top.
+    records = []
+    strategy = _Scripted([Choice("L2S0", max_force_N=0.02), Choice("L2S1", max_force_N=0.5)])
+    config = GameConfig(levels=6, perception="truth", max_turns=1)
+    result = play(strategy, config, seed=1, on_attempt=records.append)
+    assert [r["outcome"] for r in records] == ["aborted_force", "extracted"], records
+    assert strategy.seen == [("L2S0", "aborted_force"), ("L2S1", "extracted")]
+    assert result.attempts == 2 and result.extracted == 1 and result.aborts_force == 1
+    assert result.placed == 1 and records[1]["placed"]
+    assert not result.collapsed and result.final_levels == 7  # a new level on top
+    assert result.end_reason.startswith("turn limit")
+    for r in records:
+        assert r["trial"] == 1 and r["mover"] == "robot"
+        assert r["wall_s"] > 0 and r["sim_s"] > 0
+        assert len(r["profile"]["t_s"]) == len(r["profile"]["force_N"]) > 10
+    assert records[0]["peak_force_N"] <= 0.02 + 0.01
+    json.dumps(records)  # every record is JSON
+
+
+def test_fallen_blocks_sees_a_block_that_left_its_level():
+    robot = Robot.build(TowerSpec(levels=4), seed=0, settle_s=0.2, dispersion=None)
+    try:
+        assert fallen_blocks(robot) == []
+        w = robot.world
+        w.client.resetBasePositionAndOrientation(
+            w.block_ids["L3S0"], [0.3, 0.0, 0.0125], w.client.getQuaternionFromEuler([1.57, 0, 0])
+        )
+        assert fallen_blocks(robot) == ["L3S0"]
+    finally:
+        robot.close()
+
+
+def test_an_opponents_block_goes_on_top_exactly_and_takes_its_slot_name():
+    robot = Robot.build(TowerSpec(levels=5), seed=0, settle_s=0.2)
+    try:
+        w = robot.world
+        w.remove_block("L1S1")
+        name = place_exactly(robot, "L1S1")
+        assert name == "L5S1" and "L5S1" in w.present and "L1S1" not in w.present
+        assert w.levels == 6
+        pos, _ = robot.block_pose_tower("L5S1")
+        assert np.hypot(pos[0], pos[1]) < 1e-3
+        assert not w.watch(0.5).collapsed
+    finally:
+        robot.close()
+
+
+def test_protocols_are_the_papers_set_ups():
+    wang = protocol_config("wang2009")
+    assert (wang.levels, wang.prepull, wang.only_prepulled, wang.place_on_top) == (
+        9,
+        8,
+        True,
+        False,
+    )
+    kimura = protocol_config("kimura2010")
+    assert (kimura.levels, kimura.dispersion, kimura.place_on_top) == (18, True, True)
+    assert protocol_config("versus", opponent="greedy").opponent == "greedy"
+    with pytest.raises(JengaError, match="unknown protocol"):
+        protocol_config("hasbro")
+    with pytest.raises(JengaError, match="levels"):
+        protocol_config("demo", levels=40)
+
+
+def test_trials_write_as_they_go_and_resume_without_losing_finished_trials(tmp_path):
+    out = tmp_path / "run"
+    kw = dict(
+        trials=2,
+        seed=3,
+        out=out,
+        overrides={"perception": "truth", "max_attempts": 1, "levels": 5},
+    )
+    summary = run_trials("demo", "random", **kw)
+    assert [t["seed"] for t in summary["trials"]] == [3, 4] and summary["complete"]
+    attempts = [json.loads(x) for x in (out / "attempts.jsonl").read_text().splitlines()]
+    assert sorted(a["trial"] for a in attempts) == [3, 4]
+    assert all(t["attempts"] == 1 for t in summary["trials"])
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk["trials"] == summary["trials"]
+    # Interrupt: trial 4 never finished (its trial line is gone, its attempt half-written).
+    lines = (out / "trials.jsonl").read_text().splitlines()
+    keep = [x for x in lines if json.loads(x)["seed"] == 3]
+    (out / "trials.jsonl").write_text(keep[0] + "\n")
+    with (out / "attempts.jsonl").open("a") as f:
+        f.write('{"trial": 4, "attempt": 2, "blo')
+    with pytest.raises(JengaError, match="--resume"):
+        run_trials("demo", "random", **kw)
+    resumed = run_trials("demo", "random", resume=True, **kw)
+
+    def same(trials):
+        return [{k: v for k, v in t.items() if k != "wall_s"} for t in trials]
+
+    assert same(resumed["trials"]) == same(summary["trials"])  # a game is its seed's
+    attempts = [json.loads(x) for x in (out / "attempts.jsonl").read_text().splitlines()]
+    assert sorted(a["trial"] for a in attempts) == [3, 4]
+    # A different run into the same folder is refused.
+    with pytest.raises(JengaError, match="different run"):
+        run_trials("demo", "combined", resume=True, **kw)

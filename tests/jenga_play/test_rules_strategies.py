@@ -1,0 +1,160 @@
+"""The game's rules and the strategies' bookkeeping, on hand-made towers (no physics)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from jenga_play.rules import legal_moves, move_is_legal, place_slot, top_level
+from jenga_play.strategies import (
+    Choice,
+    Combined,
+    Kimura2010,
+    RandomLegal,
+    View,
+    Wang2009,
+    make_strategy,
+)
+from jenga_vision.errors import JengaError
+from jenga_vision.tower import full_occupancy
+
+
+def test_top_level_and_the_level_below_it_follow_the_rules():
+    occ = full_occupancy(6)
+    # A complete top: the level below it may be played, the top may not.
+    assert not move_is_legal(occ, 5, 0)
+    assert move_is_legal(occ, 4, 0)
+    # An incomplete top: neither it nor the level below.
+    occ.append([0, 1, 0])
+    assert top_level(occ) == 6
+    assert not move_is_legal(occ, 5, 0)
+    assert not move_is_legal(occ, 6, 1)
+    assert move_is_legal(occ, 4, 2)
+
+
+def test_a_removal_must_leave_the_level_able_to_carry_the_tower():
+    occ = full_occupancy(6)
+    occ[2] = [1, 0, 1]  # centre gone: the sides carry it, neither may go
+    assert not move_is_legal(occ, 2, 0)
+    assert not move_is_legal(occ, 2, 2)
+    occ[3] = [0, 1, 1]  # one side gone: the centre may not go, the other side may
+    assert not move_is_legal(occ, 3, 1)
+    assert move_is_legal(occ, 3, 2)
+    assert "L2S0" not in legal_moves(occ) and "L3S2" in legal_moves(occ)
+    assert move_is_legal(occ, 1, 1)  # a full level's centre is legal
+    with pytest.raises(JengaError, match="slot"):
+        move_is_legal(occ, 1, 3)
+
+
+def test_blocks_go_on_top_centre_first_then_the_sides():
+    occ = full_occupancy(4)
+    assert place_slot(occ) == (4, 1)
+    occ.append([0, 1, 0])
+    assert place_slot(occ) == (4, 0)
+    occ[4] = [1, 1, 0]
+    assert place_slot(occ) == (4, 2)
+    occ[4] = [1, 1, 1]
+    assert place_slot(occ) == (5, 1)
+
+
+def _view(levels=9, **kw):
+    return View(tuple(tuple(r) for r in full_occupancy(levels)), **kw)
+
+
+def test_wang_table_marks_aborted_blocks_until_a_neighbour_comes_out():
+    s = Wang2009()
+    rng = np.random.default_rng(0)
+    view = _view(allowed=frozenset({"L3S0", "L4S2", "L6S0"}))
+    first = s.choices(view, rng)
+    assert [c.name for c in first] == ["L6S0", "L4S2", "L3S0"]  # untried: from the top down
+    assert all(c.max_motion_mm == s.default_threshold_mm for c in first)
+    s.record(first[0], "aborted_motion", movement_mm=1.4, peak_force_N=0.2)
+    names = [c.name for c in s.choices(view, rng)]
+    assert names == ["L4S2", "L3S0"]  # L6S0 waits
+    assert s.table["L6S0"].threshold_mm == pytest.approx(1.4 * 1.5)
+    # L4S2 is not L6S0's neighbour (levels 5-7 are): L6S0 still waits after it comes out.
+    s.record(Choice("L4S2"), "extracted", movement_mm=0.2, peak_force_N=0.1)
+    occ = [list(r) for r in view.occupancy]
+    occ[4][2] = 0
+    view = View(tuple(tuple(r) for r in occ), allowed=view.allowed)
+    assert [c.name for c in s.choices(view, rng)] == ["L3S0"]
+    # When nothing is left marked removable, the waiting blocks get another try.
+    s.record(Choice("L3S0"), "aborted_motion", movement_mm=1.1, peak_force_N=0.1)
+    assert s.choices(view, rng) == []
+    assert s.next_round()
+    again = s.choices(view, rng)
+    assert {c.name for c in again} == {"L6S0", "L3S0"}
+    # Ranked by the movement their last attempt saw.
+    assert [c.name for c in again] == ["L3S0", "L6S0"]
+
+
+def test_wang_removal_frees_marked_neighbours():
+    s = Wang2009()
+    view = _view(allowed=frozenset({"L5S0", "L6S0"}))
+    c5, c6 = s.choices(view, np.random.default_rng(0))[::-1]
+    s.record(c5, "aborted_motion", movement_mm=1.2, peak_force_N=0.2)
+    assert not s.table["L5S0"].removable
+    s.record(c6, "extracted", movement_mm=0.1, peak_force_N=0.1)
+    assert s.table["L5S0"].removable
+
+
+def test_wang_thresholds_stop_growing_and_then_no_candidate_is_left():
+    s = Wang2009()
+    view = _view(allowed=frozenset({"L2S0"}))
+    for _ in range(10):
+        choices = s.choices(view, np.random.default_rng(0))
+        if not choices and not s.next_round():
+            break
+        c = s.choices(view, np.random.default_rng(0))[0]
+        s.record(c, "aborted_motion", movement_mm=c.max_motion_mm + 0.01, peak_force_N=0.1)
+    assert s.table["L2S0"].threshold_mm == pytest.approx(s.max_threshold_mm)
+    assert s.choices(view, np.random.default_rng(0)) == []
+    assert not s.next_round()
+
+
+def test_kimura_ranks_by_margin_and_raises_the_threshold_when_all_fail():
+    s = Kimura2010()
+    view = _view(12)
+    choices = s.choices(view, np.random.default_rng(0))
+    assert choices and all(c.name in view.legal for c in choices)
+    report = view.margins
+    margins = [report[c.name].margin_N for c in choices]
+    assert margins == sorted(margins, reverse=True)
+    c = choices[0]
+    floor = s.floor_factor * view.loose_force_N
+    assert c.max_force_N == pytest.approx(max(floor, s.threshold_scale * c.model_force_N))
+    assert s.next_round()
+    assert s.choices(view, np.random.default_rng(0))[0].max_force_N >= c.max_force_N
+    while s.next_round():
+        pass
+    assert s.scale == pytest.approx(s.max_scale)
+    s.record(c, "extracted", movement_mm=None, peak_force_N=0.05)
+    assert s.scale == pytest.approx(s.threshold_scale)
+
+
+def test_combined_carries_what_a_probe_felt_to_the_level_mates():
+    s = Combined()
+    view = _view(12)
+    rng = np.random.default_rng(0)
+    s.record(Choice("L4S1"), "aborted_force", movement_mm=None, peak_force_N=0.5)
+    names = [c.name for c in s.choices(view, rng)]
+    # The centre of level 4 is tight: its sides are probably loose and come first; the
+    # centre itself comes last.
+    assert set(names[:2]) == {"L4S0", "L4S2"}
+    assert names[-1] == "L4S1"
+    s.record(Choice("L7S0"), "extracted", movement_mm=0.1, peak_force_N=0.04)
+    names = [c.name for c in s.choices(view, rng)]
+    assert names.index("L7S2") < names.index("L5S0")
+    assert all(math.isfinite(c.max_force_N) for c in s.choices(view, rng))
+
+
+def test_random_strategy_is_seeded_and_legal():
+    view = _view(9)
+    a = [c.name for c in RandomLegal().choices(view, np.random.default_rng(3))]
+    b = [c.name for c in RandomLegal().choices(view, np.random.default_rng(3))]
+    assert a == b and sorted(a) == sorted(view.legal)
+
+
+def test_unknown_strategy_is_a_clear_error():
+    with pytest.raises(JengaError, match="unknown strategy 'greedy'"):
+        make_strategy("greedy")
