@@ -8,6 +8,7 @@ occupancy; and the image position of the front face's corners.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from jenga_vision.tower import SLOTS, block_name, parse_block_name
 from render.appearance import SceneLook, apply_sensor
 from render.camera import Camera
 from render.physics_client import pybullet
+from render.turntable import rotate_z
 from render.world import JengaWorld
 
 __all__ = [
@@ -27,6 +29,7 @@ __all__ = [
     "Frame",
     "apply_look",
     "face_corners_world",
+    "quarter_turn_residual",
     "render_frame",
 ]
 
@@ -131,24 +134,72 @@ def _load_texture(world: JengaWorld, filename: str, image_bgr: np.ndarray) -> in
     return world.client.loadTexture(str(path))
 
 
-def face_corners_world(world: JengaWorld, face_levels: int | None = None) -> np.ndarray:
-    """The front face's corners in the world: bottom-left, bottom-right, top-right, top-left.
+def quarter_turn_residual(turn_rad: float) -> tuple[int, float]:
+    """Split a turn of the tower into whole quarter turns (0-3) and the residual angle.
+
+    A quarter-turned square tower shows the camera another of its faces in the very place the
+    front face stood; the residual (within +-45 degrees) turns that face about the vertical.
+    """
+    quarters = round(turn_rad / (math.pi / 2.0))
+    return quarters % 4, float(turn_rad - quarters * math.pi / 2.0)
+
+
+def face_corners_world(
+    world: JengaWorld,
+    face_levels: int | None = None,
+    *,
+    turn_rad: float = 0.0,
+    bottom_level: int = 0,
+) -> np.ndarray:
+    """The corners of the face in front of the camera: BL, BR, TR, TL (bottom-left first).
 
     The top is the top of level ``face_levels - 1`` as it stands now (the mean top of that
     level's blocks), so the face homography matches the real, dispersed tower.
+
+    Parameters
+    ----------
+    world : JengaWorld
+        The world.
+    face_levels : int, optional
+        The level whose top is the face's top, plus one; the tower's height by default.
+    turn_rad : float
+        How far the tower has been turned about the vertical (a turntable's angle). The face
+        in front is the tower face nearest to facing the camera (-y); its corners are the
+        unturned front face's turned by the residual from the nearest quarter turn, since
+        the tower's footprint is square (to the 0.1 mm of lateral clearance).
+    bottom_level : int
+        The face starts on top of level ``bottom_level - 1`` (its mean top), at the table for
+        0, and ``-bottom_level`` block heights below the table for a negative one. A view
+        turned by an odd number of quarter turns shows its level 0's long side, so a face
+        whose lowest level must show block ends starts one level up or down there.
     """
     spec = world.spec
     levels = world.levels if face_levels is None else face_levels
-    tops = []
-    for name in world.present:
-        level, _ = parse_block_name(name)
-        if level == levels - 1:
-            pos, _ = world.block_pose(name)
-            tops.append(pos[2] + world.placements[name].dims.height_m / 2.0)
-    z_top = float(np.mean(tops)) if tops else levels * spec.block_height_m
+    z_top = _level_top_z(world, levels - 1)
+    # Below the table a face can only be nominal: so many block heights down.
+    z_bottom = (
+        _level_top_z(world, bottom_level - 1)
+        if bottom_level > 0
+        else bottom_level * spec.block_height_m
+    )
     half = spec.face_width_m / 2.0
     y = spec.front_face_y_m
-    return np.array([[-half, y, 0.0], [half, y, 0.0], [half, y, z_top], [-half, y, z_top]])
+    corners = np.array(
+        [[-half, y, z_bottom], [half, y, z_bottom], [half, y, z_top], [-half, y, z_top]]
+    )
+    _, residual = quarter_turn_residual(turn_rad)
+    return corners @ rotate_z(residual).T
+
+
+def _level_top_z(world: JengaWorld, level: int) -> float:
+    """The mean top of a level's present blocks (nominal where none is present)."""
+    tops = []
+    for name in world.present:
+        lv, _ = parse_block_name(name)
+        if lv == level:
+            pos, _ = world.block_pose(name)
+            tops.append(pos[2] + world.placements[name].dims.height_m / 2.0)
+    return float(np.mean(tops)) if tops else (level + 1) * world.spec.block_height_m
 
 
 def render_frame(
@@ -158,6 +209,9 @@ def render_frame(
     *,
     rng: np.random.Generator,
     face: str | None = None,
+    turn_rad: float = 0.0,
+    bottom_level: int = 0,
+    truth: bool = True,
 ) -> Frame:
     """Render one frame of ``world`` through ``camera`` with ``look`` and compute its truth.
 
@@ -174,6 +228,16 @@ def render_frame(
     face : {"front", "top"}, optional
         Which block faces the truth describes; ``"top"`` for an overhead camera, ``"front"``
         otherwise (the default follows the camera's name).
+    turn_rad : float
+        How far the tower stands turned (a turntable's angle): the face corners are those of
+        the tower face in front of the camera (see :func:`face_corners_world`).
+    bottom_level : int
+        The lowest level of the face the corners span (see :func:`face_corners_world`);
+        :attr:`Frame.face_levels` counts the levels from there to the top.
+    truth : bool
+        Compute the per-block truth (``truth["blocks"]``: a second, occluder-free render when
+        the world has occluders, and a mask per block). Without it ``truth`` has only the
+        occupancy, which is all a perception that scores itself needs.
     """
     w, h = camera.size
     _, _, rgba, depth_buf, seg = world.client.getCameraImage(
@@ -197,25 +261,38 @@ def render_frame(
     d = np.asarray(depth_buf, dtype=np.float64).reshape(h, w)
     depth = (far * near / (far - (far - near) * d)).astype(np.float32)
     labels = _labels(world, np.asarray(seg).reshape(h, w))
-    # Which faces the tower itself hides must not depend on the occluder: with one in the
-    # scene, the labels are rendered once more without it (segmentation only, no shadows).
-    unoccluded = _labels_without_occluders(world, camera) if world.occluder_ids else labels
     face = face or ("top" if camera.config.name == "overhead" else "front")
-    corners_world = face_corners_world(world)
+    corners_world = face_corners_world(world, turn_rad=turn_rad, bottom_level=bottom_level)
     corners = camera.project(corners_world)
-    face_size = (float(corners_world[1, 0] - corners_world[0, 0]), float(corners_world[2, 2]))
+    _, residual = quarter_turn_residual(turn_rad)
+    # Sizes in the face's own plane: the residual turn undone.
+    in_plane = corners_world @ rotate_z(residual)
+    z_bottom, z_top = float(corners_world[0, 2]), float(corners_world[2, 2])
+    face_size = (float(in_plane[1, 0] - in_plane[0, 0]), z_top - z_bottom)
     # The top of the tower's footprint (front-left, front-right, back-right, back-left): where
     # an overhead camera sees the tower.
-    half, z_top = world.spec.face_width_m / 2, corners_world[2, 2]
+    half = world.spec.face_width_m / 2
     top = np.array(
         [[-half, -half, z_top], [half, -half, z_top], [half, half, z_top], [-half, half, z_top]]
     )
+    top = top @ rotate_z(residual).T
     top_px = camera.project(top)
-    truth = {
-        "occupancy": occupancy_of(world),
-        "blocks": block_truth(world, camera, labels, face=face, unoccluded=unoccluded),
-    }
-    return Frame(image, depth, labels, camera, truth, corners, world.levels, face_size, top_px)
+    truth_dict: dict = {"occupancy": occupancy_of(world)}
+    if truth:
+        # Which faces the tower itself hides must not depend on the occluder: with one in the
+        # scene, the labels are rendered once more without it (segmentation only, no shadows).
+        unoccluded = _labels_without_occluders(world, camera) if world.occluder_ids else labels
+        truth_dict["blocks"] = block_truth(
+            world,
+            camera,
+            labels,
+            face=face,
+            unoccluded=unoccluded,
+            turn_rad=turn_rad,
+            v0_m=z_bottom if face == "front" else 0.0,
+        )
+    levels = world.levels - bottom_level
+    return Frame(image, depth, labels, camera, truth_dict, corners, levels, face_size, top_px)
 
 
 def _labels(world: JengaWorld, seg: np.ndarray) -> np.ndarray:
@@ -307,6 +384,8 @@ def block_truth(
     *,
     face: str,
     unoccluded: np.ndarray | None = None,
+    turn_rad: float = 0.0,
+    v0_m: float = 0.0,
 ) -> list[dict]:
     """Truth for every block face that shows, or that only an occluder hides.
 
@@ -315,7 +394,14 @@ def block_truth(
     share that shows an occluder instead. A face hidden by other blocks is left out.
     ``unoccluded`` are the labels of the same view without occluders, which tell a face
     the tower hides from one only an occluder covers.
+
+    For a turned tower (``turn_rad``, see :func:`face_corners_world`) the face coordinates
+    are those of the face in front of the camera, ``v`` from ``v0_m`` up (the bottom of that
+    face); names, levels and slots stay the blocks' own (the tower frame's).
     """
+    _, residual = quarter_turn_residual(turn_rad)
+    # World to the frame of the face in front: the residual turn undone.
+    unturn = rotate_z(residual)
     unoccluded = labels if unoccluded is None else unoccluded
     spec = world.spec
     h, w = labels.shape
@@ -354,9 +440,9 @@ def block_truth(
         covered = int(np.count_nonzero(mine & (window == LABEL_OCCLUDER)))
         fraction = seen / area
         level, slot = parse_block_name(name)
-        centre = corners3d.mean(axis=0)
+        centre = corners3d.mean(axis=0) @ unturn
         if face == "front":
-            centre_mm = [(centre[0] + spec.face_width_m / 2) * 1000, centre[2] * 1000]
+            centre_mm = [(centre[0] + spec.face_width_m / 2) * 1000, (centre[2] - v0_m) * 1000]
             recess_mm = (centre[1] - spec.front_face_y_m) * 1000
         else:
             centre_mm = [
