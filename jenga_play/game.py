@@ -79,6 +79,10 @@ class GameConfig:
         How long the tower is watched after each attempt before it is judged.
     max_rounds : int
         At most this many relaxations of a strategy's limits in one turn.
+    lowest_level : int
+        The robot plays no level below this one. Level 0 stands on the turntable's plate,
+        whose friction the static model does not know; pushing its loaded centre drags the
+        level's sides along (measured: a level-0 centre push felled the 18-level tower).
     pull_watch : PullWatchConfig
         The overhead camera during pulls.
     feasibility : FeasibilityConfig
@@ -102,6 +106,7 @@ class GameConfig:
     max_wall_s: float = math.inf
     judge_s: float = 0.5
     max_rounds: int = 6
+    lowest_level: int = 1
     pull_watch: PullWatchConfig = field(default_factory=PullWatchConfig)
     feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
     skills: SkillConfig = field(default_factory=SkillConfig)
@@ -149,7 +154,9 @@ class TrialResult:
     loser: str | None = None
     opponent_moves: int = 0
     perception_cell_errors: int = 0
+    perception_raw_cell_errors: int = 0
     perception_looks: int = 0
+    perception_second_looks: int = 0
     strategy_state: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -169,6 +176,36 @@ def _downsample(t: np.ndarray, *series: np.ndarray, n: int = _PROFILE_POINTS) ->
     for k, s in zip(keys, series, strict=True):
         out[k] = [round(float(v), 5) for v in s[idx]]
     return out
+
+
+def _grid(occ: list[list[int]]) -> list[list[int]]:
+    """The occupancy without empty levels on top."""
+    rows = [list(r) for r in occ]
+    while rows and not any(rows[-1]):
+        rows.pop()
+    return rows
+
+
+def _majority(*grids: list[list[int]]) -> list[list[int]]:
+    """Cell by cell, what most of the grids say (missing levels read empty)."""
+    levels = max(len(g) for g in grids)
+    out = []
+    for lv in range(levels):
+        row = []
+        for s in range(3):
+            votes = sum(g[lv][s] if lv < len(g) else 0 for g in grids)
+            row.append(1 if 2 * votes > len(grids) else 0)
+        out.append(row)
+    return _grid(out)
+
+
+def _cell_errors(occ: list[list[int]], truth: list[list[int]]) -> int:
+    levels = max(len(occ), len(truth))
+    return sum(
+        (occ[lv][s] if lv < len(occ) else 0) != (truth[lv][s] if lv < len(truth) else 0)
+        for lv in range(levels)
+        for s in range(3)
+    )
 
 
 def fallen_blocks(
@@ -238,8 +275,17 @@ class Game:
         self.result = TrialResult(seed=seed)
         self.planner = FeasibilityPlanner(robot.world.spec, config.feasibility)
         self.occupancy: list[list[int]] | None = None
+        # What the robot believes from its own moves (None before the first look).
+        self.expected: list[list[int]] | None = None
+        self._placed_at: tuple[int, int] | None = None
         self._look_rng = np.random.default_rng([seed, 11])
         self._perception_config = None
+        if config.perception == "vision":
+            from jenga_play.perception import PerceptionConfig
+
+            # Each trial its own look (wood, light, table); the table is not turned back
+            # after a look: the next skill turns it where it needs it anyway.
+            self._perception_config = PerceptionConfig(look_seed=seed, return_to_start=False)
         self._started = 0.0
         self._opponent = None
         if config.opponent is not None:
@@ -257,22 +303,39 @@ class Game:
         w = self.robot.world
         return [[1 if f"L{lv}S{s}" in w.present else 0 for s in range(3)] for lv in range(w.levels)]
 
+    def _look(self):
+        from jenga_play.perception import perceive
+
+        seen = perceive(self.robot, config=self._perception_config, rng=self._look_rng)
+        self.result.perception_looks += 1
+        self._notify("perceived", seen)
+        return seen
+
     def perceive(self) -> list[list[int]]:
-        """Look at the tower and set :attr:`occupancy` (perceived, or true with ``truth``)."""
+        """Look at the tower and set :attr:`occupancy` (perceived, or true with ``truth``).
+
+        What the robot expects from its own moves (:attr:`expected`) is its memory, not its
+        eyes: where a look disagrees with it, the robot looks once more, and each cell is
+        what two of the three (two looks, memory) say. A cell the opponent changed is seen
+        the same way twice and wins over the memory.
+        """
         truth = self._true_occupancy()
         if self.config.perception == "truth":
             self.occupancy = truth
+            self.expected = [list(r) for r in truth]
             return truth
-        from jenga_play.perception import perceive
-
-        kwargs = {} if self._perception_config is None else {"config": self._perception_config}
-        seen = perceive(self.robot, rng=self._look_rng, **kwargs)
-        self.result.perception_looks += 1
-        self.result.perception_cell_errors += int(seen.cell_errors)
-        self._notify("perceived", seen)
-        self.occupancy = [list(map(int, row)) for row in seen.occupancy]
-        self._last_perception = seen
-        return self.occupancy
+        first = self._look()
+        occ = [list(map(int, row)) for row in first.occupancy]
+        self.result.perception_raw_cell_errors += int(first.cell_errors)
+        if self.expected is not None and _grid(occ) != _grid(self.expected):
+            second = self._look()
+            self.result.perception_raw_cell_errors += int(second.cell_errors)
+            self.result.perception_second_looks += 1
+            occ = _majority(occ, [list(map(int, r)) for r in second.occupancy], self.expected)
+        self.result.perception_cell_errors += _cell_errors(occ, truth)
+        self.occupancy = occ
+        self.expected = [list(r) for r in occ]
+        return occ
 
     def _elapsed(self) -> float:
         return time.perf_counter() - self._started
@@ -318,6 +381,7 @@ class Game:
         w = robot.world
         wall0, sim0 = time.perf_counter(), w.time_s
         r.attempts += 1
+        self._placed_at = None
         rec: dict = {
             "attempt": r.attempts,
             "mover": "robot",
@@ -445,8 +509,10 @@ class Game:
         try:
             res = skills.place_on_top(robot, name, level=level, slot=slot)
         except SkillError:
-            # The perceived top was wrong: place where the top really is.
-            res = skills.place_on_top(robot, name)
+            # The perceived top was wrong: the hand finds the top where it really is.
+            level, slot = skills.next_place_slot(robot.world)
+            res = skills.place_on_top(robot, name, level=level, slot=slot)
+        self._placed_at = (level, slot) if res.outcome == "placed" else None
         details = {
             "outcome": res.outcome,
             "reason": res.reason,
@@ -469,6 +535,7 @@ class Game:
             spec=self.robot.world.spec,
             mu=self.robot.world.physics.mu,
             allowed=self.allowed,
+            lowest_level=cfg.lowest_level,
         )
         tried: set[str] = set()
         rounds = 0
@@ -491,20 +558,22 @@ class Game:
                 self.result.loser = "robot"
                 return "the tower collapsed"
             if outcome == "extracted":
-                if not cfg.perceive_every_turn:
-                    self._own_move(choice.name)
+                self._own_move(choice.name)
                 return None
 
     def _own_move(self, name: str) -> None:
-        """Update the robot's view by what it did itself (no new look)."""
-        assert self.occupancy is not None
-        lv, sl = parse_block_name(name)
-        self.occupancy[lv][sl] = 0
-        if self.config.place_on_top:
-            level, slot = place_slot(self.occupancy)
-            while len(self.occupancy) <= level:
-                self.occupancy.append([0, 0, 0])
-            self.occupancy[level][slot] = 1
+        """Update what the robot believes by what it did itself."""
+        for grid in (self.occupancy, self.expected):
+            if grid is None:
+                continue
+            lv, sl = parse_block_name(name)
+            if lv < len(grid):
+                grid[lv][sl] = 0
+            if self.config.place_on_top and self._placed_at is not None:
+                level, slot = self._placed_at
+                while len(grid) <= level:
+                    grid.append([0, 0, 0])
+                grid[level][slot] = 1
 
     def opponent_turn(self) -> str | None:
         """One turn of the opponent; None or why the game ends."""
@@ -610,10 +679,6 @@ def build_robot(config: GameConfig, seed: int) -> Robot:
         config=config.skills,
         settle_s=0.5,
     )
-    if config.perception == "vision":
-        from jenga_play.perception import prepare_look
-
-        prepare_look(robot, rng=np.random.default_rng([seed, 5]))
     return robot
 
 

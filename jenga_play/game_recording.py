@@ -61,11 +61,11 @@ class GameRecorder:
             image = np.asarray(view.image)
             self.rec.log(f"camera/view{k}/image", rr.Image(image[:, :, ::-1]))
             strips, labels = [], []
-            for b in view.result.blocks:
-                quad = np.asarray(b.corners_px, dtype=float)
+            for b in view.tower_blocks():  # the pipeline's blocks under their tower names
+                quad = np.asarray(b["corners_px"], dtype=float)
                 if quad.shape[0] >= 3:
                     strips.append(np.vstack([quad, quad[:1]]))
-                    labels.append(b.name)
+                    labels.append(b["name"])
             self.rec.log(
                 f"camera/view{k}/image/blocks",
                 rr.LineStrips2D(strips, labels=labels, colors=[[40, 220, 90]] * len(strips)),

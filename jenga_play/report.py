@@ -57,6 +57,7 @@ __all__ = [
     "WANG_MAX_EXTRACTED",
     "WANG_POSSIBLE",
     "attempt_stats",
+    "moves_table",
     "paper_table",
     "plot_blocks_histogram",
     "plot_force_profiles",
@@ -1176,6 +1177,43 @@ def plot_force_profiles(
 # --------------------------------------------------------------------------- the report
 
 
+def moves_table(attempts: Sequence[Mapping[str, Any]]) -> str:
+    """Every attempt as a row: who, which block, why it was chosen, what happened."""
+    rows = []
+    for a in attempts:
+        rows.append(
+            [
+                a.get("trial", "—"),
+                a.get("attempt", "—"),
+                a.get("mover", "robot"),
+                a.get("block", "—"),
+                _cell(str(a.get("why") or "—")),
+                a.get("outcome", "—"),
+                _fmt(a.get("peak_force_N"), 3),
+                _fmt(a.get("threshold_N"), 3),
+                _fmt(a.get("movement_mm"), 2),
+                "yes" if a.get("placed") else "no",
+                "yes" if a.get("collapsed") else "no",
+                _cell(str(a.get("reason") or "")),
+            ]
+        )
+    header = [
+        "Trial",
+        "Attempt",
+        "Mover",
+        "Block",
+        "Chosen because",
+        "Outcome",
+        "Peak N",
+        "Abort N",
+        "Motion mm",
+        "Placed",
+        "Collapsed",
+        "Reason",
+    ]
+    return "### Attempts\n\n" + _md_table(header, rows) + "\n"
+
+
 def write_report(run_dir: str | Path, *, baseline_dir: str | Path | None = None) -> Path:
     """Write ``run_dir/report.md`` and the protocol's figures.
 
@@ -1276,6 +1314,8 @@ def write_report(run_dir: str | Path, *, baseline_dir: str | Path | None = None)
         )
     if attempts:
         body.append(stats_markdown(attempt_stats(attempts), title="Per attempt"))
+    if attempts and (protocol == "demo" or len(attempts) <= 60):
+        body.append(moves_table(attempts))
     body.append("## Figures\n")
     for caption, path in figures:
         body.append(f"![{caption}]({path.name})\n")

@@ -69,17 +69,23 @@ class View:
         The friction coefficient the model assumes.
     allowed : frozenset of str or None
         Blocks the protocol lets the player try (Wang et al.'s pre-pulled blocks); None: any.
+    lowest_level : int
+        Levels below this are not played (the bottom level stands on the turntable, whose
+        friction the model does not know).
     """
 
     occupancy: tuple[tuple[int, ...], ...]
     spec: TowerSpec = field(default_factory=TowerSpec)
     mu: float = _MU
     allowed: frozenset[str] | None = None
+    lowest_level: int = 0
 
     @cached_property
     def legal(self) -> list[str]:
-        """The legal moves (rules), restricted to ``allowed``."""
-        moves = legal_moves(self.occupancy)
+        """The legal moves (rules) from ``lowest_level`` up, restricted to ``allowed``."""
+        moves = [
+            m for m in legal_moves(self.occupancy) if parse_block_name(m)[0] >= self.lowest_level
+        ]
         if self.allowed is not None:
             moves = [m for m in moves if m in self.allowed]
         return moves
