@@ -41,6 +41,7 @@ from jenga_play.skills import Robot, SkillConfig, SkillError
 from jenga_play.strategies import Choice, Strategy, View, make_strategy
 from jenga_vision.errors import JengaError
 from jenga_vision.tower import DispersionConfig, TowerSpec, parse_block_name
+from render.turntable import rotate_z
 
 __all__ = ["Game", "GameConfig", "TrialResult", "play"]
 
@@ -79,6 +80,9 @@ class GameConfig:
         How long the tower is watched after each attempt before it is judged.
     max_rounds : int
         At most this many relaxations of a strategy's limits in one turn.
+    belief : {"vote", "memory"}
+        How the robot's memory (the set-up it is told, and its own moves) and its looks make
+        the state it plans on (see :meth:`Game.perceive`).
     lowest_level : int
         The robot plays no level below this one. Level 0 stands on the turntable's plate,
         whose friction the static model does not know; pushing its loaded centre drags the
@@ -107,6 +111,7 @@ class GameConfig:
     judge_s: float = 0.5
     max_rounds: int = 6
     lowest_level: int = 1
+    belief: str = "vote"
     pull_watch: PullWatchConfig = field(default_factory=PullWatchConfig)
     feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
     skills: SkillConfig = field(default_factory=SkillConfig)
@@ -119,6 +124,8 @@ class GameConfig:
             raise JengaError(f"prepull must be between 0 and {self.levels - 1}")
         if self.perception not in ("vision", "truth"):
             raise JengaError(f"perception must be 'vision' or 'truth', got {self.perception!r}")
+        if self.belief not in ("vote", "memory"):
+            raise JengaError(f"belief must be 'vote' or 'memory', got {self.belief!r}")
         if self.opponent not in (None, "random", "greedy"):
             raise JengaError(f"opponent must be 'random' or 'greedy', got {self.opponent!r}")
         if self.max_attempts < 1 or self.max_turns < 1 or not self.max_wall_s > 0:
@@ -157,6 +164,7 @@ class TrialResult:
     perception_raw_cell_errors: int = 0
     perception_looks: int = 0
     perception_second_looks: int = 0
+    perception_conflicts: int = 0
     strategy_state: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -314,10 +322,13 @@ class Game:
     def perceive(self) -> list[list[int]]:
         """Look at the tower and set :attr:`occupancy` (perceived, or true with ``truth``).
 
-        What the robot expects from its own moves (:attr:`expected`) is its memory, not its
-        eyes: where a look disagrees with it, the robot looks once more, and each cell is
-        what two of the three (two looks, memory) say. A cell the opponent changed is seen
-        the same way twice and wins over the memory.
+        The robot's memory (:attr:`expected`: the protocol's set-up, then its own moves) and
+        its eyes are combined by ``GameConfig.belief``: with ``"vote"``, where a look
+        disagrees with the memory the robot looks once more and each cell is what two of the
+        three (two looks, memory) say, so a block an opponent took, seen gone twice, wins
+        over the memory and a single misread does not; with ``"memory"``, the memory is the
+        state and the looks are scored and logged (for protocols whose set-up the pipeline
+        misreads: Wang et al.'s protruding blocks).
         """
         truth = self._true_occupancy()
         if self.config.perception == "truth":
@@ -328,10 +339,14 @@ class Game:
         occ = [list(map(int, row)) for row in first.occupancy]
         self.result.perception_raw_cell_errors += int(first.cell_errors)
         if self.expected is not None and _grid(occ) != _grid(self.expected):
-            second = self._look()
-            self.result.perception_raw_cell_errors += int(second.cell_errors)
-            self.result.perception_second_looks += 1
-            occ = _majority(occ, [list(map(int, r)) for r in second.occupancy], self.expected)
+            self.result.perception_conflicts += 1
+            if self.config.belief == "memory":
+                occ = [list(r) for r in self.expected]
+            else:
+                second = self._look()
+                self.result.perception_raw_cell_errors += int(second.cell_errors)
+                self.result.perception_second_looks += 1
+                occ = _majority(occ, [list(map(int, r)) for r in second.occupancy], self.expected)
         self.result.perception_cell_errors += _cell_errors(occ, truth)
         self.occupancy = occ
         self.expected = [list(r) for r in occ]
@@ -615,6 +630,9 @@ class Game:
     def play(self) -> TrialResult:
         """Play until the tower falls, no move is left or a limit is reached."""
         self._started = time.perf_counter()
+        if self.expected is None:
+            # The robot is told the set-up: a complete tower of the protocol's height.
+            self.expected = [[1, 1, 1] for _ in range(self.robot.world.levels)]
         sim0 = self.robot.world.time_s
         r = self.result
         try:
@@ -649,18 +667,23 @@ def prepull_blocks(
 ) -> dict[str, int]:
     """Wang et al.'s set-up: one side block of each of levels 1..``levels`` pulled out a little.
 
-    The side is drawn per level; each block is moved ``distance_m`` toward the end the arm will
-    grip it by, and the tower is settled. Returns each block's exit end (for the skill).
+    The side is drawn per level. Each block sticks out ``distance_m`` on the face the
+    robot's camera reads its level from (the front, -y, for even levels; the -x face, which
+    the 90-degree view shows, for odd ones), as Wang et al.'s blocks stuck out toward their
+    robot and camera; the arm grips that end. The tower is settled. Returns each block's
+    exit end for the skill.
     """
     w = robot.world
     ends: dict[str, int] = {}
+    rot = rotate_z(robot.turntable.angle_rad())
     for level in range(1, levels + 1):
         name = f"L{level}S{int(rng.choice([0, 2]))}"
-        end = skills.choose_exit_end(w, name)
         pos, orn = w.block_pose(name)
         axis = np.asarray(w.client.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 0]
-        # The arm grips the block's -end end and pulls that way.
-        new = pos - end * axis * distance_m
+        out = rot @ (np.array([0.0, -1.0, 0.0]) if level % 2 == 0 else np.array([-1.0, 0.0, 0.0]))
+        # The skill's block leaves moving along -end * its axis.
+        end = -1 if float(axis @ out) > 0 else 1
+        new = pos + out * distance_m
         w.client.resetBasePositionAndOrientation(w.block_ids[name], new.tolist(), orn)
         ends[name] = end
     w.set_reference()

@@ -121,6 +121,7 @@ class PullWatch:
         region = TowerRegion.from_top_corners(
             top_corners_px(world, self.camera), world.spec.face_width_m * 1000.0
         )
+        self.region = region
         self.monitor = MotionMonitor(region, motion)
         self._next_t: float | None = None
         self.max_movement_mm = 0.0
@@ -153,16 +154,35 @@ class PullWatch:
             self.lost += 1
             self.series.append((t_s, None))
             return False
-        self.series.append((t_s, float(result.movement_mm)))
-        self.max_movement_mm = max(self.max_movement_mm, float(result.movement_mm))
-        if result.movement_mm > self.threshold_mm and math.isfinite(self.threshold_mm):
+        movement = max(float(result.movement_mm), self._block_motion_mm(result))
+        self.series.append((t_s, movement))
+        self.max_movement_mm = max(self.max_movement_mm, movement)
+        if movement > self.threshold_mm and math.isfinite(self.threshold_mm):
             self.triggered = True
             self.reason = (
-                f"the tower's top moved {result.movement_mm:.2f} mm (threshold "
-                f"{self.threshold_mm:.2f} mm)"
+                f"the tower's top moved {movement:.2f} mm (threshold {self.threshold_mm:.2f} mm)"
             )
             return True
         return False
+
+    def _block_motion_mm(self, result: MotionResult) -> float:
+        """How far the features of the most moved part of the top went (mm on the top).
+
+        The monitor's movement is the dominant (median) motion: the whole top. A pull that
+        drags one of the top level's three blocks moves a third of the features and leaves
+        the median still; the 80th percentile of the tracks' displacements sees it.
+        """
+        ref, now = np.asarray(result.reference_xy, float), np.asarray(result.points_xy, float)
+        if len(ref) < 5 or ref.shape != now.shape:
+            return 0.0
+        H = self.region.image_to_plane
+
+        def plane(p: np.ndarray) -> np.ndarray:
+            q = np.c_[p, np.ones(len(p))] @ H.T
+            return q[:, :2] / q[:, 2:3]
+
+        d = np.linalg.norm(plane(now) - plane(ref), axis=1)
+        return float(np.percentile(d, 80))
 
 
 class TruthWatch(PullWatch):

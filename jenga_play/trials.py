@@ -46,6 +46,10 @@ PROTOCOLS: dict[str, tuple[str, dict]] = {
             "prepull": 8,
             "only_prepulled": True,
             "place_on_top": False,
+            # The pipeline reads a block sticking 5 mm out of the face as a hole (measured:
+            # 5 of the 8 on seed 0, in both looks): the robot's memory of the set-up and of
+            # its own moves is the state; its looks are scored.
+            "belief": "memory",
         },
     ),
     "kimura2010": (
