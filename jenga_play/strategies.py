@@ -373,27 +373,35 @@ class Combined(Strategy):
 
     Parameters
     ----------
-    loose_factor : float
-        The pull is aborted above this times ``mu m g`` (a loose block pulls at about 1.5x
-        that, a loaded one at several times).
-    raise_factor, max_factor : float
-        When every candidate was aborted, the factor grows by ``raise_factor`` up to
-        ``max_factor``.
+    threshold_scale : float
+        The pull is aborted above this times the model's expected pull force ``f_pull``
+        (nominal blocks: a third of the load above each block of a full level). A probe
+        reads ``mu (N_above + N_below)``, so the scale caps the share of its level's load
+        the block may carry: a loose block pulls at a small fraction, a carrying one at
+        about the whole ``f_pull`` (measured: 0.07 N for a side carrying 0.36 N of an
+        18-level tower's level 3, 0.35 N for its mate carrying 1.1 N).
+    floor_factor : float
+        The threshold is never below this times ``mu m g`` (what a block carrying nothing
+        pulls with, plus the hand's start-up transient).
+    raise_factor, max_scale : float
+        When every candidate was aborted, the scale grows by ``raise_factor`` up to
+        ``max_scale``.
     motion_mm : float
         Abort when the tower's top moves more than this.
     """
 
-    loose_factor: float = 3.0
-    raise_factor: float = 1.25
-    max_factor: float = 4.7
+    threshold_scale: float = 0.35
+    floor_factor: float = 3.0
+    raise_factor: float = 1.2
+    max_scale: float = 0.75
     motion_mm: float = 1.5
     name: str = "combined"
     uses_feasibility: bool = True
-    factor: float = field(default=math.nan, init=False)
+    scale: float = field(default=math.nan, init=False)
     felt: dict[str, str] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
-        self.factor = self.loose_factor
+        self.scale = self.threshold_scale
 
     def _prior(self, name: str) -> int:
         """0: known or inferred loose, 1: no evidence, 2: inferred tight, 3: felt tight."""
@@ -411,17 +419,17 @@ class Combined(Strategy):
 
     def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
         """Evidence first, then the model's margin."""
-        limit = self.factor * view.loose_force_N
+        floor = self.floor_factor * view.loose_force_N
         ranked = _ranked(view)
         order = {m: i for i, (m, _, _) in enumerate(ranked)}
         rows = sorted(ranked, key=lambda r: (self._prior(r[0]), order[r[0]]))
         return [
             Choice(
                 m,
-                max_force_N=limit,
+                max_force_N=max(floor, self.scale * f_pull),
                 max_motion_mm=self.motion_mm,
                 model_force_N=f_pull,
-                why=f"prior {self._prior(m)}, margin {margin:.4f} N",
+                why=f"prior {self._prior(m)}, margin {margin:.4f} N, f_pull x {self.scale:.2f}",
             )
             for m, margin, f_pull in rows
         ]
@@ -430,20 +438,20 @@ class Combined(Strategy):
         """Remember what the probe felt."""
         if outcome == "extracted":
             self.felt[choice.name] = "loose"
-            self.factor = self.loose_factor
+            self.scale = self.threshold_scale
         elif outcome == "aborted_force":
             self.felt[choice.name] = "tight"
 
     def next_round(self) -> bool:
-        """Allow a little more force, up to ``max_factor``; forget the tight marks."""
-        if self.factor >= self.max_factor - 1e-9:
+        """Allow a little more force, up to ``max_scale``."""
+        if self.scale >= self.max_scale - 1e-9:
             return False
-        self.factor = min(self.max_factor, self.factor * self.raise_factor)
+        self.scale = min(self.max_scale, self.scale * self.raise_factor)
         return True
 
     def state(self) -> dict:
-        """The force factor and what the probes felt."""
-        return {"force_factor": round(self.factor, 4), "felt": dict(sorted(self.felt.items()))}
+        """The force scale and what the probes felt."""
+        return {"threshold_scale": round(self.scale, 4), "felt": dict(sorted(self.felt.items()))}
 
 
 # ----------------------------------------------------------------------------- baseline

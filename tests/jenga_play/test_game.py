@@ -152,3 +152,25 @@ def test_trials_write_as_they_go_and_resume_without_losing_finished_trials(tmp_p
     # A different run into the same folder is refused.
     with pytest.raises(JengaError, match="different run"):
         run_trials("demo", "combined", resume=True, **kw)
+
+
+def test_trials_command_writes_summary_attempts_figures_and_report(tmp_path, capsys):
+    from jenga_play import cli
+
+    out = tmp_path / "wang"
+    argv = ["trials", "--protocol", "wang2009", "--strategy", "wang2009", "--trials", "1"]
+    argv += ["--out", str(out), "--max-attempts", "1", "--perception", "truth", "--quiet"]
+    assert cli.main(argv) == 0
+    assert "wang2009 / wang2009 (truth): 1 trials" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["protocol"] == "wang2009" and summary["config"]["possible_extractions"] == 8
+    trial = summary["trials"][0]
+    for key in ("seed", "attempts", "extracted", "aborts", "collapsed", "final_levels"):
+        assert key in trial
+    assert trial["attempts"] == 1
+    assert (out / "fig5_trials.png").stat().st_size > 10_000
+    assert "Wang" in (out / "report.md").read_text()
+    # Running into the same folder again needs --resume (and then has nothing to do).
+    assert cli.main(argv) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert cli.main([*argv, "--resume"]) == 0
