@@ -59,8 +59,9 @@ class GameConfig:
     dispersion : bool
         Realistic block dispersion (heights, masses, sizes); False builds nominal blocks.
     prepull : int
-        Wang et al.'s protocol: one side block of each of the levels 1..``prepull`` is pulled
-        out ``prepull_m`` before the game (0: none); the side is drawn per level from the seed.
+        Wang et al.'s protocol: one side block of each of the ``prepull`` lowest levels (their
+        levels 1-8 of 9, counted from 1) is pulled out ``prepull_m`` before the game (0:
+        none); the side is drawn per level from the seed.
     prepull_m : float
         How far those blocks stick out.
     only_prepulled : bool
@@ -665,7 +666,7 @@ class Game:
 def prepull_blocks(
     robot: Robot, levels: int, distance_m: float, rng: np.random.Generator
 ) -> dict[str, int]:
-    """Wang et al.'s set-up: one side block of each of levels 1..``levels`` pulled out a little.
+    """Wang et al.'s set-up: one side block of each of the ``levels`` lowest levels pulled out.
 
     The side is drawn per level. Each block sticks out ``distance_m`` on the face the
     robot's camera reads its level from (the front, -y, for even levels; the -x face, which
@@ -676,7 +677,7 @@ def prepull_blocks(
     w = robot.world
     ends: dict[str, int] = {}
     rot = rotate_z(robot.turntable.angle_rad())
-    for level in range(1, levels + 1):
+    for level in range(levels):
         name = f"L{level}S{int(rng.choice([0, 2]))}"
         pos, orn = w.block_pose(name)
         axis = np.asarray(w.client.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 0]

@@ -38,8 +38,9 @@ __all__ = ["PROTOCOLS", "protocol_config", "run_trials", "summarize"]
 #: The protocols: (description, GameConfig fields, what the paper's trial allows).
 PROTOCOLS: dict[str, tuple[str, dict]] = {
     "wang2009": (
-        "Wang et al. 2009: a 9-level tower of nominal blocks, one side block of each of levels "
-        "1-8 pulled out 5 mm beforehand; only those are taken, and dropped aside",
+        "Wang et al. 2009: a 9-level tower of nominal blocks, one side block of each of the 8 "
+        "levels below the top pulled out 5 mm beforehand; only those are taken, and dropped "
+        "aside",
         {
             "levels": 9,
             "dispersion": False,
@@ -50,6 +51,8 @@ PROTOCOLS: dict[str, tuple[str, dict]] = {
             # 5 of the 8 on seed 0, in both looks): the robot's memory of the set-up and of
             # its own moves is the state; its looks are scored.
             "belief": "memory",
+            # Their levels 1-8 are the eight below the top, the bottom one included.
+            "lowest_level": 0,
         },
     ),
     "kimura2010": (
