@@ -4,8 +4,10 @@ A :class:`Robot` is a world (:class:`render.world.JengaWorld`) with the arm
 (:class:`render.arm.Arm`) beside the tower and the turntable (:class:`render.turntable.Turntable`)
 under it. The skills drive the arm along straight lines, solved in closed form at every control
 tick (:mod:`jenga_play.kinematics`), in the world's physics. The gripper holds blocks by real
-physics: the jaws squeeze the block's end with a limited force and friction carries it. The pull
-force is what the wrist F/T sensor reads.
+physics: the jaws squeeze the block's end with a set force and friction carries it; only the
+block's orientation is held to the hand's while it is gripped (the firm-grasp idealization of
+:meth:`render.arm.Arm.hold`, which the world's own pull makes too). The pull force is what the
+wrist F/T sensor reads.
 
 How each skill works
 --------------------
@@ -653,31 +655,39 @@ class Robot:
         body: int,
         *,
         width_m: float | None = None,
+        keep_tilt: bool = False,
         monitor: Callable[[], None] | None = None,
     ) -> float:
         """Close the jaws on ``body`` until both squeeze with 70 % of the grip force.
 
-        With ``width_m`` (the block's width) the jaws first close quickly to 1 mm short of it,
-        then slowly (2 mm/s) and gently (0.5 N) until both touch, and only then squeeze: a jaw
-        arriving at speed knocks the block sideways before the other one touches (measured: a
-        0.025 degree turn, enough to drag a neighbour). Returns the squeeze; a timeout fails
-        the skill.
+        With ``width_m`` (the block's width) the jaws first close quickly to 1 mm short of it;
+        then (with or without it) slowly (2 mm/s) and gently (0.5 N) until both touch, and
+        only then squeeze: a jaw arriving at speed knocks the block sideways before the other
+        one touches (measured: a 0.025 degree turn, enough to drag a neighbour). The squeeze
+        is :meth:`render.arm.Arm.squeeze`: two equal applied forces, not the finger motors'
+        force limit (stalled motors squeeze unequally and let the jaws, block and all, creep
+        sideways off the pull line into the neighbouring block). The block's orientation is
+        held to the hand's (:meth:`render.arm.Arm.hold`, a firm grasp's idealization; with
+        ``keep_tilt`` keeping its own tilt) from before the first jaw touches it: without it
+        the jaws rock a block in the tower against the levels above and below, which pinch
+        it and drag them along. Returns the squeeze; a timeout fails the skill.
         """
         arm, cfg = self.arm, self.config
         force = arm.config.grip_force_N
         ticks = round(cfg.grip_timeout_s / cfg.tick_s)
+        arm.hold(body, keep_tilt=keep_tilt)
         if width_m is not None:
             arm.close_gripper(opening_m=width_m + 0.001)
             for _ in range(ticks):
                 self._tick(monitor)
                 if arm.opening_m() <= width_m + 0.0015:
                     break
-            arm.close_gripper(min(0.5, force), speed_mps=0.002)
-            for _ in range(ticks):
-                self._tick(monitor)
-                if min(arm.jaw_reading(body).normal_N) > 0.1:
-                    break
-        arm.close_gripper(force)
+        arm.close_gripper(min(0.5, force), speed_mps=0.002)
+        for _ in range(ticks):
+            self._tick(monitor)
+            if min(arm.jaw_reading(body).normal_N) > 0.1:
+                break
+        arm.squeeze(force)
         squeeze = 0.0
         for i in range(ticks):
             self._tick(monitor)
@@ -719,7 +729,8 @@ class Robot:
         approach = rot[:, 0]
         centre = tcp + approach * (dims.length_m / 2.0 - arm.config.grip_length_m / 2.0)
         orn = pybullet.getQuaternionFromEuler([0.0, 0.0, math.atan2(approach[1], approach[0])])
-        arm.set_finger_opening(dims.width_m)
+        # The pads, not the faces, touch the block.
+        arm.set_finger_opening(dims.width_m + 2.0 * arm.config.pad_protrusion_m)
         w.restore_block(name, (centre.tolist(), orn))
         self.held = name
         self.grip(w.block_ids[name])
@@ -1166,7 +1177,10 @@ def _extract(
             arm.set_finger_collisions(False, except_bodies=[body])
         robot.move_line(grasp, cfg.near_speed_mps, monitor=rec)
         rec.phase("grip")
-        robot.grip(body, width_m=dims.width_m, monitor=rec)
+        # The pull keeps the gripper's attitude: the block keeps the tilt the tower gives it,
+        # not the few thousandths of a degree the servos tilt the hand by as they track the
+        # line (enough to press it on the levels above and below and drag them).
+        robot.grip(body, width_m=dims.width_m, keep_tilt=True, monitor=rec)
         rec.work_along(d)
         rec.phase("pull")
         distance = dims.length_m - max(protrusion, 0.0) + cfg.pull_extra_m

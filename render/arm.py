@@ -21,11 +21,14 @@ the wrist; this arm has both:
   gripper's frame, as the three-axis sensors in Kimura et al.'s jaws measure them.
 
 The gripper holds a block by real physics: the fingers are prismatic joints, geared together,
-driven to close with a limited force; they squeeze the block and friction carries it. The
-closed fingertips are the "nail" that pushes a centre block. One idealization is available for
-gripping a block that is still flush in the tower (see :meth:`Arm.set_finger_collisions`): the
-fingers can be told to pass through every body but the gripped block, as if they were blades
-thin enough for the gap between neighbouring blocks (0.1 mm in the simulated tower).
+driven by their motors to the block's faces with a limited force and then squeezing it with an
+applied force (:meth:`Arm.squeeze`) through a rounded pad on each jaw; friction carries it. The
+closed fingertips are the "nail" that pushes a centre block. Two idealizations are available
+for gripping a block that is still flush in the tower: the fingers can be told to pass through
+every body but the gripped block (:meth:`Arm.set_finger_collisions`), as if they were blades
+thin enough for the gap between neighbouring blocks (0.1 mm in the simulated tower), and the
+hand can hold the gripped block's orientation (:meth:`Arm.hold`), the firm grasp that
+:meth:`render.world.JengaWorld.pull_block` idealizes the same way.
 
 The hand is compliant where a real one is (and where a rigid grip would fight the tower): the
 sensor's sideways and vertical springs are soft (300 N/m), so a block held in the tower is not
@@ -101,6 +104,11 @@ class ArmConfig:
     grip_length_m : float
         How far a block end is taken between the jaws. The tool centre point (TCP) is the
         middle of that stretch, ``grip_length_m / 2`` behind the fingertips, on the roll axis.
+    pad_radius_m, pad_protrusion_m : float
+        Each jaw grips through a rounded pad (a sphere of this radius, collision only) at the
+        middle of the gripped stretch, standing this far out of the finger's inner face: a
+        block of width ``w`` held in the jaws leaves the faces ``w + 2 * pad_protrusion_m``
+        apart (see :meth:`Arm.hold` for why a pad and not the flat face).
     max_opening_m : float
         Largest jaw opening.
     base_mass_kg ... finger_mass_kg : float
@@ -143,6 +151,8 @@ class ArmConfig:
     finger_thickness_m: float = 0.004
     finger_height_m: float = 0.010
     grip_length_m: float = 0.015
+    pad_radius_m: float = 0.002
+    pad_protrusion_m: float = 0.0003
     max_opening_m: float = 0.05
     base_mass_kg: float = 3.0
     turret_mass_kg: float = 0.25
@@ -179,6 +189,8 @@ class ArmConfig:
             "finger_thickness_m",
             "finger_height_m",
             "grip_length_m",
+            "pad_radius_m",
+            "pad_protrusion_m",
             "max_opening_m",
         )
         for name in lengths:
@@ -195,6 +207,10 @@ class ArmConfig:
             raise JengaError("ArmConfig: speed and torque limits must be positive")
         if self.grip_length_m >= self.finger_length_m:
             raise JengaError("ArmConfig: grip_length_m must be shorter than the fingers")
+        if not (self.pad_protrusion_m < self.pad_radius_m <= self.finger_thickness_m):
+            raise JengaError(
+                "ArmConfig: a jaw pad must stand out less than its radius, and fit in the finger"
+            )
         if not (0 < self.grip_force_N <= self.finger_max_force_N):
             raise JengaError("ArmConfig: grip_force_N must be in (0, finger_max_force_N]")
         if self.max_opening_m / 2 + self.finger_thickness_m > self.palm_width_m / 2 + 1e-9:
@@ -258,11 +274,17 @@ def _link(
     rgba: Sequence[float],
     *,
     collide: bool = True,
+    pads: Sequence[tuple[float, Sequence[float]]] = (),
 ) -> str:
     ixx, iyy, izz = _box_inertia(mass, size)
     geom = f'<geometry><box size="{_fmt(size)}"/></geometry>'
     org = f'<origin xyz="{_fmt(origin)}" rpy="0 0 0"/>'
     collision = f"<collision>{org}{geom}</collision>" if collide else ""
+    for radius, centre in pads:
+        collision += (
+            f'<collision><origin xyz="{_fmt(centre)}" rpy="0 0 0"/>'
+            f'<geometry><sphere radius="{radius:.9g}"/></geometry></collision>'
+        )
     return (
         f'<link name="{name}">'
         f'<inertial>{org}<mass value="{mass:.9g}"/>'
@@ -348,6 +370,9 @@ def arm_urdf(config: ArmConfig = ArmConfig(), *, floor_z_m: float = 0.0) -> str:
     )
     col_h = column - 0.03
     fl, ft, fh = c.finger_length_m, c.finger_thickness_m, c.finger_height_m
+    # The pads sit at the middle of the gripped stretch (the TCP), inside the finger but for
+    # pad_protrusion_m beyond its inner face (y = 0 of each finger's frame).
+    pad_x, pad_y = fl - c.grip_length_m / 2.0, c.pad_radius_m - c.pad_protrusion_m
     parts = [
         '<?xml version="1.0"?>',
         '<robot name="jenga_arm">',
@@ -372,8 +397,22 @@ def arm_urdf(config: ArmConfig = ArmConfig(), *, floor_z_m: float = 0.0) -> str:
             (c.palm_m / 2, 0, 0),
             grey,
         ),
-        _link("finger_left", c.finger_mass_kg, (fl, ft, fh), (fl / 2, ft / 2, 0), jaw),
-        _link("finger_right", c.finger_mass_kg, (fl, ft, fh), (fl / 2, -ft / 2, 0), jaw),
+        _link(
+            "finger_left",
+            c.finger_mass_kg,
+            (fl, ft, fh),
+            (fl / 2, ft / 2, 0),
+            jaw,
+            pads=[(c.pad_radius_m, (pad_x, pad_y, 0))],
+        ),
+        _link(
+            "finger_right",
+            c.finger_mass_kg,
+            (fl, ft, fh),
+            (fl / 2, -ft / 2, 0),
+            jaw,
+            pads=[(c.pad_radius_m, (pad_x, -pad_y, 0))],
+        ),
     ]
     limits = list(zip(c.lower_rad, c.upper_rad, c.max_torque_Nm, c.max_speed_radps, strict=True))
     parts += [
@@ -627,6 +666,12 @@ class Arm:
         )
         world.add_body(name, self.body, occluder=True)
         world.step_hooks.append(self._sensor_springs)
+        world.step_hooks.append(self._finger_drive)
+        # The squeeze (Arm.squeeze) while the jaws hold a block: None while the finger motors
+        # drive the jaws to an opening.
+        self._squeeze_N: float | None = None
+        self._hold: tuple[int, tuple, tuple, float | None] | None = None
+        self._finger_last_q = np.zeros(len(self.finger_joints))
         self.log = ArmLog()
         self._tare = np.zeros(6)
         self._filter: list[np.ndarray] = []
@@ -692,6 +737,7 @@ class Arm:
                 c.resetJointState(self.body, j, half, 0.0)
             self._finger_target_m = half
         self.command(q)
+        self._hold = None
         self._apply_finger_motors()
 
     def set_finger_opening(self, opening_m: float) -> None:
@@ -700,6 +746,7 @@ class Arm:
         for j in self.finger_joints:
             self.world.client.resetJointState(self.body, j, half, 0.0)
         self._finger_target_m = half
+        self._hold = None
         self._apply_finger_motors()
 
     def _check_joint_vector(self, q_rad: Sequence[float]) -> np.ndarray:
@@ -750,6 +797,7 @@ class Arm:
         self._finger_target_m = opening / 2
         self._finger_force_N = cfg.finger_max_force_N
         self._finger_speed_mps = cfg.finger_speed_mps
+        self._hold = None
         self._apply_finger_motors()
 
     def close_gripper(
@@ -777,7 +825,125 @@ class Arm:
         self._finger_speed_mps = speed
         self._apply_finger_motors()
 
+    def squeeze(self, force_N: float | None = None) -> None:
+        """Squeeze the block between the jaws with exactly ``force_N`` per jaw.
+
+        ``force_N`` defaults to the grip force. For jaws already on the block
+        (:meth:`close_gripper` brings them there): the finger motors let go and each finger is
+        pushed closed by an applied force of ``force_N`` every physics step, until the next
+        :meth:`open_gripper`, :meth:`close_gripper` or reset. The force fades out above the
+        finger speed, so jaws that lose their block do not slam shut. Friction at the pads
+        carries the block, so what the wrist reads is still all the hand exerts on it.
+
+        Why not the motors' force limit: two position motors stalled on a block do not both
+        reach their limit (pybullet's solver leaves them short, and unequally: measured 4.6 N
+        and 6.0 N on a side block in the tower, 4.3 N and 4.75 N on a block in the air). The
+        difference loads the gear, and a motor short of its limit drives its finger at its
+        target speed, so the pair, with the block between the jaws, crept 0.2 mm sideways off
+        the palm's line once the block slid; a side block pressed against its level-mate
+        (0.1 mm away) and dragged the tower. Two equal applied forces leave nothing for the
+        gear to carry: the jaws stay centred on the palm (measured: within 2 um, and 2 um
+        more under a 1 N sideways push on the block) and squeeze with the commanded force.
+        """
+        cfg = self.config
+        force = cfg.grip_force_N if force_N is None else float(force_N)
+        if not (0 < force <= cfg.finger_max_force_N):
+            raise JengaError(f"grip force must be in (0, {cfg.finger_max_force_N}] N, got {force}")
+        c = self.world.client
+        for j in self.finger_joints:
+            c.setJointMotorControl2(self.body, j, pybullet.VELOCITY_CONTROL, force=0.0)
+        states = c.getJointStates(self.body, self.finger_joints)
+        self._finger_last_q = np.array([st[0] for st in states])
+        self._squeeze_N = force
+
+    @property
+    def squeezing(self) -> bool:
+        """Whether the jaws are squeezing with an applied force (:meth:`squeeze`)."""
+        return self._squeeze_N is not None
+
+    def hold(self, body: int, *, keep_tilt: bool = False) -> None:
+        """Hold ``body``'s orientation to the hand's until the jaws open.
+
+        The idealization of a firm grasp (the one :meth:`render.world.JengaWorld.pull_block`
+        makes; physics-notes.md): every physics step the body's orientation is reset, and its
+        spin set, to the hand's turned by what it was relative to the hand when the hold
+        began. Its translation is left to the physics: friction at the pads carries it, and
+        the wrist reads the force (not the body's turning moments, which the hold takes).
+        With ``keep_tilt`` the body keeps the tilt it has now and turns
+        with the hand about the vertical only: for a hand commanded not to tilt (along a
+        pull), whose servos still tilt it by a few thousandths of a degree as they track the
+        line; a block in the tower tilted with it presses on the levels above and below and
+        drags them (measured on a nominal tower: 2 of 32 pulls failed that way, none keeping
+        the tilt; keeping the heading too raised a loose block's start-of-pull stiction from
+        +28 % to +35 % of mu N). Start the hold before the jaws close on a block in the
+        tower: the first jaw to touch turns it a little otherwise, and the hold would keep
+        that turn. :meth:`open_gripper` (and a reset) ends it.
+
+        Why a hold, and why pads: a flat jaw squeezed on a flat block touches it at four
+        corners, and the solver shares the squeeze among them as it likes and friction locks
+        the share in (measured: 4.3 N on one corner of one jaw, 3.9 N on the opposite corner
+        of the other, and +-1.2 N of friction up and down the jaws balancing the couple).
+        Every step that couple rocked the block a little against the levels above and below,
+        which pinched it (the load on it from above rose from 0.04 to 0.15 N) and it dragged
+        the top level along (5 mm, a failed pull) where the world's own pull of the same
+        block (:meth:`render.world.JengaWorld.pull_block`) moved the others 0.2 mm at most.
+        A rounded pad (``ArmConfig.pad_radius_m``) touches at one point, so the squeeze has
+        nothing to share; but two points hold no turn about the line between them (a pulled
+        block would tip ~54 mm out and lever the level above off; measured with pads and no
+        hold: a loose block's pull failed): the hold.
+        """
+        c = self.world.client
+        _, hand_q = self._palm_orientation()
+        _, body_q = c.getBasePositionAndOrientation(body)
+        _, inv = pybullet.invertTransform([0, 0, 0], hand_q)
+        _, rel = pybullet.multiplyTransforms([0, 0, 0], inv, [0, 0, 0], body_q)
+        self._hold = (int(body), rel, body_q, _heading(hand_q) if keep_tilt else None)
+
+    @property
+    def held_body(self) -> int | None:
+        """The body whose orientation the hand holds (:meth:`hold`), if any."""
+        return None if self._hold is None else self._hold[0]
+
+    def _palm_orientation(self) -> tuple[np.ndarray, tuple]:
+        """The palm's angular velocity and orientation quaternion (world frame)."""
+        st = self.world.client.getLinkState(
+            self.body, self.palm_link, computeLinkVelocity=1, computeForwardKinematics=1
+        )
+        return np.asarray(st[7]), st[5]
+
+    def _finger_drive(self) -> None:
+        """Apply the squeeze forces and the hold (called by the world before every step)."""
+        c = self.world.client
+        if self._squeeze_N is not None:
+            q = np.array([s[0] for s in c.getJointStates(self.body, self.finger_joints)])
+            # The closing speed of the opening (finite difference: see _sensor_springs on the
+            # joint speeds pybullet reports), the same for both fingers so that the two forces
+            # stay equal.
+            dt = self.world.physics.time_step_s
+            closing = -float(np.sum(q - self._finger_last_q)) / 2.0 / dt
+            self._finger_last_q = q
+            v_max = self.config.finger_speed_mps
+            fade = float(np.clip(2.0 - closing / v_max, 0.0, 1.0))
+            force = -self._squeeze_N * fade
+            c.setJointMotorControlArray(
+                self.body, self.finger_joints, pybullet.TORQUE_CONTROL, forces=[force, force]
+            )
+        if self._hold is not None:
+            body, rel, start_q, start_heading = self._hold
+            spin, hand_q = self._palm_orientation()
+            if start_heading is None:
+                _, orn = pybullet.multiplyTransforms([0, 0, 0], hand_q, [0, 0, 0], rel)
+            else:
+                turn = pybullet.getQuaternionFromEuler([0, 0, _heading(hand_q) - start_heading])
+                _, orn = pybullet.multiplyTransforms([0, 0, 0], turn, [0, 0, 0], start_q)
+                spin = np.array([0.0, 0.0, spin[2]])
+            pos, _ = c.getBasePositionAndOrientation(body)
+            lin, _ = c.getBaseVelocity(body)
+            c.resetBasePositionAndOrientation(body, pos, orn)
+            c.resetBaseVelocity(body, lin, spin.tolist())
+
     def _apply_finger_motors(self) -> None:
+        self._squeeze_N = None
         c = self.world.client
         for j in self.finger_joints:
             c.setJointMotorControl2(
@@ -957,6 +1123,12 @@ def _force_on_a(cp: tuple) -> np.ndarray:
     its weight, 0.1337 N for 13.6 g, where the other sign gives -0.1337 N).
     """
     return cp[9] * np.asarray(cp[7]) - cp[10] * np.asarray(cp[11]) - cp[12] * np.asarray(cp[13])
+
+
+def _heading(q) -> float:
+    """The heading (about world z) of a frame's x axis, from its quaternion."""
+    rot = pybullet.getMatrixFromQuaternion(q)
+    return math.atan2(rot[3], rot[0])
 
 
 def _table_top_z(world) -> float:

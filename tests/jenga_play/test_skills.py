@@ -52,7 +52,9 @@ def test_a_loose_side_block_comes_out_and_the_others_stay(loose_side):
 
 def test_the_pull_force_is_mu_times_the_normal_load(loose_side):
     _, r = loose_side
-    assert r.peak_force_N == pytest.approx(r.peak_model_force_N, rel=0.3)  # measured +17 %
+    # Measured +28 %: the start's stiction (+17 % with flat jaws, no hold; +35 % holding the
+    # block's heading too, not only its tilt).
+    assert r.peak_force_N == pytest.approx(r.peak_model_force_N, rel=0.3)
     starts = {p: t for t, p in r.phases}
     sliding = (r.times_s > starts["pull"] + 0.5) & (r.times_s < starts["lift"] - 0.3)
     ratio = np.median(r.force_N[sliding] / r.model_force_N[sliding])
@@ -83,6 +85,28 @@ def test_the_arm_and_the_world_are_clean_after_a_skill(loose_side):
     assert not robot.busy
     assert robot.held is None
     assert robot._clear(robot.tcp(), robot._reach_m(None))
+
+
+@pytest.mark.parametrize("end", [1, -1])
+def test_a_side_block_of_a_nominal_tower_comes_out_as_cleanly_as_the_worlds_own_pull(end):
+    """Without dispersion every block is clamped, and a pull that rocks or shifts the block by
+    micrometres drags the blocks above: the stalled finger motors' unequal squeeze slid L6S0
+    0.2 mm into its level-mate, and the flat jaws' four-corner contacts rocked it; both
+    pulls failed with L8S0 dragged 5 mm. JengaWorld.pull_block moves the others 0.02 and
+    0.23 mm; the arm now 0.06 (end -1) and 0.30 mm (end 1)."""
+    robot = Robot.build(TowerSpec(levels=9), seed=0, dispersion=None, settle_s=0.5)
+    try:
+        r = extract_side(robot, "L6S0", end=end)
+        assert r.outcome == "extracted", r.reason
+        assert r.others_max_displacement_m < 0.0005
+        # The pull force is still the wrist's reading, and mu times the load while sliding.
+        starts = {p: t for t, p in r.phases}
+        sliding = (r.times_s > starts["pull"] + 0.5) & (r.times_s < starts["lift"] - 0.3)
+        assert np.median(r.force_N[sliding] / r.model_force_N[sliding]) == pytest.approx(
+            1.0, abs=0.1
+        )
+    finally:
+        robot.close()
 
 
 def test_a_tight_block_pulls_harder_and_the_force_threshold_aborts_it():

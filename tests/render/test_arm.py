@@ -17,6 +17,7 @@ from jenga_play import kinematics
 from jenga_vision.errors import JengaError
 from jenga_vision.tower import TowerSpec
 from render.arm import ARM_JOINTS, Arm, ArmConfig, arm_urdf
+from render.physics_client import pybullet
 from render.turntable import Turntable
 from render.world import JengaWorld
 
@@ -98,6 +99,8 @@ def test_pybullet_loads_the_true_masses_and_inertias(rig):
         {"grip_length_m": 0.05},
         {"grip_force_N": 30.0},
         {"max_opening_m": 0.2},
+        {"pad_protrusion_m": 0.003},
+        {"pad_radius_m": 0.005},
     ],
 )
 def test_bad_configs_are_refused(bad):
@@ -257,6 +260,93 @@ def test_the_fingers_are_geared_so_a_held_block_stays_centred(rig):
     q = [world.client.getJointState(arm.body, j)[0] for j in arm.finger_joints]
     assert q[0] == pytest.approx(q[1], abs=2e-5)
     assert arm.opening_m() == pytest.approx(0.02, abs=2e-4)
+
+
+def test_each_jaw_grips_through_one_rounded_pad_at_the_tcp():
+    root = ET.fromstring(arm_urdf(CFG))
+    for name, side in (("finger_left", 1), ("finger_right", -1)):
+        link = next(link for link in root.iter("link") if link.get("name") == name)
+        spheres = [c for c in link.iter("collision") if c.find("geometry/sphere") is not None]
+        assert len(spheres) == 1
+        x, y, z = (float(v) for v in spheres[0].find("origin").get("xyz").split())
+        radius = float(spheres[0].find("geometry/sphere").get("radius"))
+        assert x == pytest.approx(CFG.finger_length_m - CFG.grip_length_m / 2)
+        # Its surface stands pad_protrusion_m out of the finger's inner face (y = 0).
+        assert y - side * radius == pytest.approx(-side * CFG.pad_protrusion_m)
+        assert z == 0.0
+
+
+def _block_in_the_jaws():
+    """An arm whose open jaws straddle the end of a block lying on the table."""
+    world = JengaWorld(TowerSpec(levels=1), seed=0, visual=False, occupancy=[[0, 1, 0]])
+    table = Turntable(world)
+    name = "L0S1"
+    pos, _ = world.block_pose(name)
+    dims = world.placements[name].dims
+    grasp = pos + np.array([0.0, -dims.length_m / 2 + CFG.grip_length_m / 2, 0.0])
+    arm = Arm(world, CFG, floor_z_m=table.floor_z_m, home_rad=kinematics.inverse(grasp, CFG))
+    body = world.block_ids[name]
+    arm.set_finger_collisions(False, except_bodies=[body])
+    arm.open_gripper(dims.width_m + 0.01)
+    world.step(0.3)
+    arm.close_gripper(0.5, opening_m=dims.width_m - 0.002, speed_mps=0.002)
+    world.step(1.0)
+    return world, arm, body
+
+
+def test_the_squeeze_is_the_commanded_force_on_both_jaws_and_keeps_them_centred():
+    """The finger motors' force limit, stalled on a block, left the jaws 4.3 and 4.75 N and
+    the pair 0.06 mm off the palm's centre; the applied squeeze is exact and centred."""
+    world, arm, body = _block_in_the_jaws()
+    try:
+        arm.squeeze(CFG.grip_force_N)
+        assert arm.squeezing
+        world.step(0.5)
+        jaw = arm.jaw_reading(body)
+        assert jaw.normal_N[0] == pytest.approx(CFG.grip_force_N, rel=0.01)
+        assert jaw.normal_N[1] == pytest.approx(CFG.grip_force_N, rel=0.01)
+        q = [world.client.getJointState(arm.body, j)[0] for j in arm.finger_joints]
+        assert q[0] == pytest.approx(q[1], abs=2e-5)  # measured 4 um
+        # Any other finger command ends it.
+        arm.open_gripper()
+        assert not arm.squeezing
+    finally:
+        world.close()
+
+
+def _angle_deg(q0, q1) -> float:
+    return math.degrees(2 * math.acos(min(1.0, abs(float(np.dot(q0, q1))))))
+
+
+def test_a_held_block_keeps_its_orientation_until_the_jaws_open():
+    """A twist about the line between the pads, which two points alone do not resist, tips a
+    block gripped by its end; held, it turns only within each step (the hold resets it)."""
+    world, arm, body = _block_in_the_jaws()
+    c = world.client
+
+    def twist() -> float:
+        _, q0 = c.getBasePositionAndOrientation(body)
+        for _ in range(240):
+            c.applyExternalTorque(body, -1, [0.01, 0.0, 0.0], pybullet.WORLD_FRAME)
+            world.step(1.0 / 480.0)
+        return _angle_deg(q0, c.getBasePositionAndOrientation(body)[1])
+
+    try:
+        arm.hold(body, keep_tilt=True)
+        assert arm.held_body == body
+        arm.squeeze()
+        held = twist()
+        arm.open_gripper()
+        assert arm.held_body is None
+        world.step(0.3)
+        arm.close_gripper(0.5, opening_m=0.02, speed_mps=0.002)
+        world.step(0.5)
+        arm.squeeze()
+        free = twist()
+        assert held < 0.5  # measured 0.21 deg, all of it within the last step
+        assert free > 5.0  # measured 15.6 deg
+    finally:
+        world.close()
 
 
 def test_finger_collisions_can_be_turned_off_except_for_one_block(rig):
