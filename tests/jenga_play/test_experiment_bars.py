@@ -1,0 +1,35 @@
+"""Issue 7's acceptance bars: the papers' experiments, 20 seeded trials with perception.
+
+Marked ``bar`` (not met yet, see the closing note) and ``long`` (the Wang protocol takes about
+two minutes a trial on one core, a Kimura trial ten minutes and more). Run with
+``pytest -m "bar and long" tests/jenga_play/test_experiment_bars.py``; each writes its run
+folder under pytest's tmp_path, with the report.
+"""
+
+import statistics
+
+import pytest
+
+from jenga_play.report import write_report
+from jenga_play.trials import run_trials
+
+
+@pytest.mark.bar
+@pytest.mark.long
+@pytest.mark.timeout(6 * 3600)
+def test_wang_protocol_with_wang_strategy_extracts_seven_of_eight_on_average(tmp_path):
+    summary = run_trials("wang2009", "wang2009", trials=20, out=tmp_path / "w", workers=2)
+    write_report(tmp_path / "w")
+    extracted = [t["extracted"] for t in summary["trials"]]
+    assert statistics.mean(extracted) >= 7
+
+
+@pytest.mark.bar
+@pytest.mark.long
+@pytest.mark.timeout(24 * 3600)
+def test_kimura_protocol_medians_kimura_13_and_combined_30(tmp_path):
+    for strategy, bar in (("kimura2010", 13), ("combined", 30)):
+        summary = run_trials("kimura2010", strategy, trials=20, out=tmp_path / strategy, workers=2)
+        write_report(tmp_path / strategy)
+        assert statistics.median(t["extracted"] for t in summary["trials"]) >= bar
+        assert max(t["wall_s"] for t in summary["trials"]) <= 15 * 60
