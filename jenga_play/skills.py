@@ -1280,8 +1280,19 @@ def _push_through(robot: Robot, rec: _Recorder, name: str, centre, d, limit, fac
         if f > limit:
             raise _StopError("aborted", f"push force {f:.3f} N above {limit:.3f} N")
 
-    with robot.sliding():
-        robot.move_line(target, cfg.push_speed_mps, accel_mps2=cfg.pull_accel_mps2, monitor=monitor)
+    # The nail's flat tip touches the block's end at its corners, as the flat jaws did: the
+    # solver's uneven share turns the block as it slides, and it rubs its level-mates
+    # (measured: an 18-level tower's L3S1 push dragged L3S2 5 mm, a fall). The pushed block's
+    # orientation is held as a pull's is (Arm.hold; the idealization JengaWorld.pull_block
+    # makes), its translation left to the push.
+    arm.hold(w.block_ids[name], keep_tilt=True)
+    try:
+        with robot.sliding():
+            robot.move_line(
+                target, cfg.push_speed_mps, accel_mps2=cfg.pull_accel_mps2, monitor=monitor
+            )
+    finally:
+        arm.release_hold()
     rec.phase("back out")
     robot.hold_still(0.1, monitor=rec)
     robot.move_line(robot.clear_point(target, d), cfg.near_speed_mps, monitor=rec)

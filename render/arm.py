@@ -899,6 +899,10 @@ class Arm:
         _, rel = pybullet.multiplyTransforms([0, 0, 0], inv, [0, 0, 0], body_q)
         self._hold = (int(body), rel, body_q, _heading(hand_q) if keep_tilt else None)
 
+    def release_hold(self) -> None:
+        """End :meth:`hold` without opening the jaws (the nail's push is over)."""
+        self._hold = None
+
     @property
     def held_body(self) -> int | None:
         """The body whose orientation the hand holds (:meth:`hold`), if any."""

@@ -392,3 +392,17 @@ def test_the_extract_command_refuses_bad_input(argv, message):
 
     with pytest.raises(JengaError, match=message):
         _extract_command(argv)
+
+
+def test_a_loose_centre_block_is_pushed_and_pulled_at_about_its_own_friction():
+    # Seed 0's L2S1 carries nothing (thinner than its sides). Before the pushed block's
+    # orientation was held, the flat nail turned it as it slid and the pull read 0.98 N.
+    robot = Robot.build(TowerSpec(levels=18), seed=0, settle_s=0.5)
+    try:
+        assert robot.world.block_loads_N()["L2S1"] < 0.05
+        r = extract(robot, "L2S1")
+        assert r.outcome == "extracted", r.reason
+        assert r.peak_force_N < 0.1  # measured 0.045 N (mu m g = 0.027 N)
+        assert r.others_max_displacement_m < 0.001  # measured 0.25 mm
+    finally:
+        robot.close()
