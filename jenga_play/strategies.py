@@ -422,7 +422,14 @@ class Combined(Strategy):
         floor = self.floor_factor * view.loose_force_N
         ranked = _ranked(view)
         order = {m: i for i, (m, _, _) in enumerate(ranked)}
-        rows = sorted(ranked, key=lambda r: (self._prior(r[0]), order[r[0]]))
+        # Among blocks nothing is known of, sides before centres: a tight side's pull stops
+        # at the force threshold with the tower unmoved (measured: 0.46 mm), and then says
+        # its centre is probably loose; a tight centre's push drags its sides before the
+        # threshold is reached (measured: 4.3 mm, a fall).
+        rows = sorted(
+            ranked,
+            key=lambda r: (self._prior(r[0]), parse_block_name(r[0])[1] == 1, order[r[0]]),
+        )
         return [
             Choice(
                 m,
