@@ -166,6 +166,8 @@ class TrialResult:
     perception_looks: int = 0
     perception_second_looks: int = 0
     perception_conflicts: int = 0
+    perception_failed_looks: int = 0
+    notes: list = field(default_factory=list)
     strategy_state: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -336,7 +338,17 @@ class Game:
             self.occupancy = truth
             self.expected = [list(r) for r in truth]
             return truth
-        first = self._look()
+        try:
+            first = self._look()
+        except JengaError as exc:
+            # The arm could not get out of the camera's way, or the look failed: the robot
+            # goes on with what it remembers (logged as a failed look).
+            self.result.perception_failed_looks += 1
+            self.result.notes.append(f"look failed: {exc}")
+            if self.expected is None:
+                raise
+            self.occupancy = [list(r) for r in self.expected]
+            return self.occupancy
         occ = [list(map(int, row)) for row in first.occupancy]
         self.result.perception_raw_cell_errors += int(first.cell_errors)
         if self.expected is not None and _grid(occ) != _grid(self.expected):
@@ -452,11 +464,12 @@ class Game:
                 should_abort=watch,
                 **({"end": self.exit_ends[choice.name]} if choice.name in self.exit_ends else {}),
             )
-        except SkillError as exc:
-            # The robot's view was wrong (no block there): a failed attempt, the game goes on.
+        except (SkillError, JengaError) as exc:
+            # The robot's view was wrong (no block there), or the arm cannot do what the skill
+            # asks (a target out of reach): a failed attempt, the game goes on.
             rec.update(
                 outcome="failed",
-                reason=f"no such block to grip: {exc}",
+                reason=f"the skill could not run: {exc}",
                 peak_force_N=0.0,
                 movement_mm=None,
                 others_max_displacement_mm=0.0,

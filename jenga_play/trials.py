@@ -99,7 +99,25 @@ def _trial(args: tuple) -> dict:
     """One trial in a worker process: play it, appending its attempts as they end."""
     strategy, config, seed, attempts_path = args
     path = Path(attempts_path)
-    result = play(strategy, config, seed=seed, on_attempt=lambda rec: _append_line(path, rec))
+    try:
+        result = play(strategy, config, seed=seed, on_attempt=lambda rec: _append_line(path, rec))
+    except (JengaError, RuntimeError, ValueError) as exc:
+        # One trial's failure (physics that diverged, a world that cannot be built) must not
+        # end the run: it is a finished trial that says what went wrong (a game is its
+        # seed's, so running it again would end the same way).
+        done = [a for a in _read_jsonl(path) if a.get("trial") == seed]
+        return {
+            "seed": seed,
+            "attempts": sum(a.get("mover", "robot") == "robot" for a in done),
+            "extracted": sum(
+                a.get("outcome") == "extracted" and a.get("mover", "robot") == "robot" for a in done
+            ),
+            "aborts": sum(str(a.get("outcome", "")).startswith("aborted") for a in done),
+            "collapsed": any(a.get("collapsed") for a in done),
+            "final_levels": max((a.get("levels_after", 0) for a in done), default=config.levels),
+            "end_reason": f"error: {exc}",
+            "error": True,
+        }
     return result.to_dict()
 
 
