@@ -1115,7 +1115,17 @@ def extract_centre(
     _, slot = parse_block_name(name)
     if slot != 1:
         raise SkillError(f"{name} is a side block: use extract_side")
+    if end not in (None, 1, -1):
+        raise SkillError(f"end must be 1 or -1, got {end!r}")
     with _running(robot, name):
+        if name in robot.world.present and end is None:
+            # As for a side block, the way the block slides decides which block of the level
+            # above it drags (choose_exit_end). Left to the table's nearest angle, the same
+            # loose centre was pushed from either end depending on where the last look left
+            # the table, and read 0.05 N one way and 0.45 N the other (measured, 18 levels).
+            # The pushed end faces the arm and the block slides away from it: the same
+            # direction as a side block gripped at its other end.
+            end = choose_exit_end(robot.world, name)
         return _extract(robot, name, True, max_force_N, should_abort, end)
 
 
@@ -1286,16 +1296,29 @@ def _push_through(robot: Robot, rec: _Recorder, name: str, centre, d, limit, fac
     # orientation is held as a pull's is (Arm.hold; the idealization JengaWorld.pull_block
     # makes), its translation left to the push.
     arm.hold(w.block_ids[name], keep_tilt=True)
+    # The closed fingertips are wider than the 0.1 mm gaps beside the block's end, and as the
+    # nail goes in it also pushes the side blocks' ends: a loaded centre does not move below
+    # the abort threshold, but its lightly loaded mate does (measured: L3S2 of an 18-level
+    # tower slid 4.3 mm out the far face at 0.4 N, a fall). The nail touches the pushed
+    # block only: the thin-blade idealization the grip makes (Arm.set_finger_collisions).
+    arm.set_finger_collisions(False, except_bodies=[w.block_ids[name]])
     try:
         with robot.sliding():
             robot.move_line(
                 target, cfg.push_speed_mps, accel_mps2=cfg.pull_accel_mps2, monitor=monitor
             )
-    finally:
+    except _StopError:
+        # Out of the slot as thin as it went in, then the fingers are solid again.
         arm.release_hold()
+        robot._target = None  # from where the servos are, not where the push was going
+        robot.move_line(robot.clear_point(robot.tcp(), d), cfg.near_speed_mps)
+        arm.set_finger_collisions(True)
+        raise
+    arm.release_hold()
     rec.phase("back out")
     robot.hold_still(0.1, monitor=rec)
     robot.move_line(robot.clear_point(target, d), cfg.near_speed_mps, monitor=rec)
+    arm.set_finger_collisions(True)
 
 
 # ----------------------------------------------------------------------------- placing

@@ -406,3 +406,17 @@ def test_a_loose_centre_block_is_pushed_and_pulled_at_about_its_own_friction():
         assert r.others_max_displacement_m < 0.001  # measured 0.25 mm
     finally:
         robot.close()
+
+
+def test_a_loaded_centre_push_stops_at_the_force_threshold_without_moving_the_tower():
+    # Seed 0's L3S1 carries 3.8 N. The nail used to push its side mates' ends too: L3S2
+    # slid 4.3 mm out below the threshold and the tower fell.
+    robot = Robot.build(TowerSpec(levels=18), seed=0, settle_s=0.5)
+    try:
+        r = extract(robot, "L3S1", max_force_N=0.41)
+        assert r.outcome == "aborted", r.reason
+        assert "push force" in r.reason
+        assert r.others_max_displacement_m < 0.001  # measured 0.42 mm
+        assert not r.collapsed
+    finally:
+        robot.close()
