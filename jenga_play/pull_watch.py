@@ -13,7 +13,6 @@ real rig knows), not from the simulator's block poses.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -87,7 +86,61 @@ def top_corners_px(world: JengaWorld, camera) -> np.ndarray:
     return camera.project(square @ rot.T)
 
 
-class PullWatch:
+class _TopWatch:
+    """What every pull watch shares: a look every ``every_s``, the threshold, the record.
+
+    Subclasses implement :meth:`_measure` (the first call takes the reference and its value
+    is ignored; later ones return the top's movement in mm, or None for a lost frame).
+    """
+
+    #: Appended to the abort reason (where the eyes came from).
+    source = ""
+
+    def __init__(self, world: JengaWorld, threshold_mm: float, config: PullWatchConfig) -> None:
+        self.world = world
+        self.threshold_mm = float(threshold_mm)
+        self.config = config
+        self._next_t: float | None = None
+        self.max_movement_mm = 0.0
+        self.triggered = False
+        self.reason = ""
+        self.frames = 0
+        self.lost = 0
+        self.series: list[tuple[float, float | None]] = []
+        self.last: MotionResult | None = None
+        self.last_image: np.ndarray | None = None
+
+    def _measure(self) -> float | None:
+        raise NotImplementedError
+
+    def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
+        """Look when a frame is due; True when the tower moved past the threshold."""
+        if self._next_t is None:
+            self._measure()  # the reference
+            self.frames += 1
+            self._next_t = t_s + self.config.every_s
+            return False
+        if t_s + 1e-9 < self._next_t:
+            return False
+        self._next_t += self.config.every_s
+        movement = self._measure()
+        self.frames += 1
+        self.series.append((t_s, movement))
+        if movement is None:
+            self.lost += 1
+            return False
+        self.max_movement_mm = max(self.max_movement_mm, movement)
+        if movement > self.threshold_mm:
+            self.triggered = True
+            self.reason = (
+                f"the tower's top moved {movement:.2f} mm (threshold {self.threshold_mm:.2f} mm"
+                f"{self.source})"
+            )
+            return True
+        return False
+
+
+class PullWatch(_TopWatch):
     """An abort check for a pull (``should_abort(t_s, force_N, robot)`` of the skills).
 
     Parameters
@@ -113,57 +166,21 @@ class PullWatch:
         rng: np.random.Generator,
         motion: MotionConfig | None = None,
     ) -> None:
-        self.world = world
-        self.threshold_mm = float(threshold_mm)
-        self.config = config
+        super().__init__(world, threshold_mm, config)
         self.rng = rng
         self.camera = _camera(world, config)
-        region = TowerRegion.from_top_corners(
+        self.region = TowerRegion.from_top_corners(
             top_corners_px(world, self.camera), world.spec.face_width_m * 1000.0
         )
-        self.region = region
-        self.monitor = MotionMonitor(region, motion)
-        self._next_t: float | None = None
-        self.max_movement_mm = 0.0
-        self.triggered = False
-        self.reason = ""
-        self.frames = 0
-        self.lost = 0
-        self.series: list[tuple[float, float | None]] = []
-        self.last: MotionResult | None = None
-        self.last_image: np.ndarray | None = None
+        self.monitor = MotionMonitor(self.region, motion)
 
-    def _look(self) -> MotionResult:
+    def _measure(self) -> float | None:
         image = render_top(self.world, self.camera, rng=self.rng, noise_sd=self.config.noise_sd)
         result = self.monitor.update(image)
-        self.frames += 1
         self.last, self.last_image = result, image
-        return result
-
-    def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
-        """Look when a frame is due; True when the tower moved past the threshold."""
-        if self._next_t is None:
-            self._look()  # the reference frame
-            self._next_t = t_s + self.config.every_s
-            return False
-        if t_s + 1e-9 < self._next_t:
-            return False
-        self._next_t += self.config.every_s
-        result = self._look()
         if result.movement_mm is None:
-            self.lost += 1
-            self.series.append((t_s, None))
-            return False
-        movement = max(float(result.movement_mm), self._block_motion_mm(result))
-        self.series.append((t_s, movement))
-        self.max_movement_mm = max(self.max_movement_mm, movement)
-        if movement > self.threshold_mm and math.isfinite(self.threshold_mm):
-            self.triggered = True
-            self.reason = (
-                f"the tower's top moved {movement:.2f} mm (threshold {self.threshold_mm:.2f} mm)"
-            )
-            return True
-        return False
+            return None
+        return max(float(result.movement_mm), self._block_motion_mm(result))
 
     def _block_motion_mm(self, result: MotionResult) -> float:
         """How far the features of the most moved part of the top went (mm on the top).
@@ -185,37 +202,28 @@ class PullWatch:
         return float(np.percentile(d, 80))
 
 
-class TruthWatch(PullWatch):
+class TruthWatch(_TopWatch):
     """The same abort check with the simulator's truth for the eyes (labelled runs only).
 
     The movement is the largest displacement of a top-level block since the pull began.
     """
 
+    source = ", truth"
+
     def __init__(
         self, world: JengaWorld, threshold_mm: float, *, config: PullWatchConfig = PullWatchConfig()
     ) -> None:
-        self.world = world
-        self.threshold_mm = float(threshold_mm)
-        self.config = config
-        self._next_t: float | None = None
-        self.max_movement_mm = 0.0
-        self.triggered = False
-        self.reason = ""
-        self.frames = 0
-        self.lost = 0
-        self.series: list[tuple[float, float | None]] = []
-        self.last = None
-        self.last_image = None
+        super().__init__(world, threshold_mm, config)
         self._start: dict[str, np.ndarray] = {}
 
-    def _top(self) -> list[str]:
-        top = self.world.levels - 1
-        return [n for n in self.world.present if n.startswith(f"L{top}S")]
-
-    def _look(self) -> float:
-        self.frames += 1
+    def _measure(self) -> float:
         if not self._start:
-            self._start = {n: self.world.block_pose(n)[0] for n in self._top()}
+            top = self.world.levels - 1
+            self._start = {
+                n: self.world.block_pose(n)[0]
+                for n in self.world.present
+                if n.startswith(f"L{top}S")
+            }
             return 0.0
         moved = [
             float(np.linalg.norm(self.world.block_pose(n)[0] - p)) * 1000
@@ -223,24 +231,3 @@ class TruthWatch(PullWatch):
             if n in self.world.present
         ]
         return max(moved, default=0.0)
-
-    def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
-        """Look when due; True past the threshold."""
-        if self._next_t is None:
-            self._look()
-            self._next_t = t_s + self.config.every_s
-            return False
-        if t_s + 1e-9 < self._next_t:
-            return False
-        self._next_t += self.config.every_s
-        movement = self._look()
-        self.series.append((t_s, movement))
-        self.max_movement_mm = max(self.max_movement_mm, movement)
-        if movement > self.threshold_mm:
-            self.triggered = True
-            self.reason = (
-                f"the tower's top moved {movement:.2f} mm (threshold {self.threshold_mm:.2f} mm, "
-                "truth)"
-            )
-            return True
-        return False
