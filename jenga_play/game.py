@@ -36,11 +36,12 @@ import numpy as np
 from jenga_play import skills
 from jenga_play.feasibility import FeasibilityConfig, FeasibilityPlanner
 from jenga_play.pull_watch import PullWatch, PullWatchConfig, TruthWatch
-from jenga_play.rules import legal_moves, place_slot
+from jenga_play.rules import place_slot
 from jenga_play.skills import Robot, SkillConfig, SkillError
 from jenga_play.strategies import Choice, Strategy, View, make_strategy
 from jenga_vision.errors import JengaError
 from jenga_vision.tower import DispersionConfig, TowerSpec, parse_block_name
+from render.frames import occupancy_of
 from render.turntable import rotate_z
 
 __all__ = ["Game", "GameConfig", "TrialResult", "play"]
@@ -310,10 +311,6 @@ class Game:
         if fn is not None:
             fn(*args)
 
-    def _true_occupancy(self) -> list[list[int]]:
-        w = self.robot.world
-        return [[1 if f"L{lv}S{s}" in w.present else 0 for s in range(3)] for lv in range(w.levels)]
-
     def _look(self):
         from jenga_play.perception import perceive
 
@@ -333,7 +330,7 @@ class Game:
         state and the looks are scored and logged (for protocols whose set-up the pipeline
         misreads: Wang et al.'s protruding blocks).
         """
-        truth = self._true_occupancy()
+        truth = occupancy_of(self.robot.world)
         if self.config.perception == "truth":
             self.occupancy = truth
             self.expected = [list(r) for r in truth]
@@ -528,7 +525,7 @@ class Game:
     def _place(self, name: str) -> tuple[bool, bool, str, dict]:
         """Put the extracted block on top; (placed, collapsed, why, details)."""
         robot = self.robot
-        occ = self.occupancy if self.occupancy is not None else self._true_occupancy()
+        occ = self.occupancy if self.occupancy is not None else occupancy_of(self.robot.world)
         # The robot's own bookkeeping: the block it just took is gone from where it was.
         occ = [list(row) for row in occ]
         lv, sl = parse_block_name(name)
@@ -769,10 +766,3 @@ def play(
         return game.play()
     finally:
         robot.close()
-
-
-def legal_now(robot: Robot) -> list[str]:
-    """The legal moves of the tower as it truly stands (for opponents and tests)."""
-    w = robot.world
-    occ = [[1 if f"L{lv}S{s}" in w.present else 0 for s in range(3)] for lv in range(w.levels)]
-    return legal_moves(occ)

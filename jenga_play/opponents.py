@@ -22,6 +22,7 @@ import numpy as np
 from jenga_play.rules import legal_moves, place_slot
 from jenga_vision.errors import JengaError
 from jenga_vision.tower import parse_block_name
+from render.frames import occupancy_of
 
 __all__ = ["Move", "Opponent", "make_opponent"]
 
@@ -39,16 +40,10 @@ class Move:
     collapsed: bool
 
 
-def _occupancy(world) -> list[list[int]]:
-    return [
-        [1 if f"L{lv}S{s}" in world.present else 0 for s in range(3)] for lv in range(world.levels)
-    ]
-
-
 def place_exactly(robot, name: str) -> str:
     """Put parked block ``name`` on top at its slot's nominal pose; returns the new name."""
     w = robot.world
-    level, slot = place_slot(_occupancy(w))
+    level, slot = place_slot(occupancy_of(w))
     spec = w.spec
     below = [n for n in w.present if parse_block_name(n)[0] == level - 1]
     support = max(
@@ -82,7 +77,7 @@ class Opponent:
     def move(self, robot, rng: np.random.Generator) -> Move | None:
         """Take one block out and put it on top; None when no legal move is left."""
         w = robot.world
-        moves = legal_moves(_occupancy(w))
+        moves = legal_moves(occupancy_of(w))
         if not moves:
             return None
         limit = self.max_force_factor * w.physics.mu * w.spec.block_mass_kg * w.physics.gravity_mps2
