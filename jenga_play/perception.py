@@ -43,6 +43,15 @@ Each cell takes its value from the views that see it end-on (a block end, or the
 it was); the views that see it from the side (the front block's long side, the centre
 inferred behind a missing front block) decide only cells that no end-on view saw. Two end-on
 views that disagree (with four view angles) are settled by the sum of their hole log-odds.
+The top level is the exception. With no block above it, a gap there shows no hole: it shows
+the side face of the block next to it, which the camera sees where the gap is on the camera's
+side, and the pipeline reads that side face as the missing block's end (measured: a 19-level
+tower whose new top held its centre and slot 0 read as full from 0 degrees, in both looks of
+a turn; the robot then started level 19 on two blocks and the next placement knocked it off).
+From the opposite face the same gap is on the camera's far side and shows the backdrop. So
+the robot also looks at the top level's other end-on face
+(:attr:`PerceptionConfig.read_top_from_both_sides`), and a top-level side cell goes by the
+views where it lies on the camera's far side (:attr:`PerceivedView.near_slot`).
 Cells that no view decided are ``unknown`` and take :attr:`PerceptionConfig.unknown_prior`
 (present: holes are the minority, the pipeline's own prior). Cells whose views disagree are
 listed in :attr:`Perception.conflicts`.
@@ -136,6 +145,10 @@ class PerceptionConfig:
     odd_face : {"below", "above"}
         Where the face of a view turned by an odd number of quarter turns starts: one level
         below the table (the default) or on top of level 0 (see the module notes).
+    read_top_from_both_sides : bool
+        Also look from the angles that show the top level's block ends from both sides (one
+        more view with the default angles), and read a top-level side cell from the view
+        where it lies on the camera's far side (see the module notes).
     pipeline : PipelineConfig
         The block pipeline's settings (its tower becomes the world's).
     """
@@ -153,6 +166,7 @@ class PerceptionConfig:
     frame_truth: bool = False
     debug: bool = False
     odd_face: str = "below"
+    read_top_from_both_sides: bool = True
     pipeline: PipelineConfig = field(default_factory=PipelineConfig)
 
     def __post_init__(self) -> None:
@@ -206,6 +220,9 @@ class PerceivedView:
         where the view has no such cell or no evidence).
     errors : int
         Decided cells of this view that disagree with the truth (scoring only).
+    near_slot : int or None
+        The view slot (0 left, 2 right) on the camera's side of the face, where a top-level
+        gap shows its neighbour's side face; None for a camera square to the face.
     """
 
     angle_rad: float
@@ -219,6 +236,7 @@ class PerceivedView:
     occupancy_tower: list
     hole_log_odds: list
     errors: int = 0
+    near_slot: int | None = None
 
     def tower_blocks(self) -> list[dict]:
         """The pipeline's blocks under their tower names, with the view's own name beside."""
@@ -434,12 +452,15 @@ def merge_views(
 
     A cell takes the decision of the views that see it end-on; where two of them disagree
     (four views), the sum of their hole log-odds decides (positive: a hole). Side views
-    (the long side, an inferred centre) decide only cells no end-on view saw. Returns the
-    occupancy, the unknown cells and the cells whose views disagreed.
+    (the long side, an inferred centre) decide only cells no end-on view saw. A side cell of
+    the top level goes by the end-on views where it lies on the camera's far side, if any
+    (see the module notes). Returns the occupancy, the unknown cells and the cells whose
+    views disagreed.
     """
     # Per cell: (decision, hole log-odds or None) of each view that decided it.
     direct: dict[tuple[int, int], list[tuple[int, float | None]]] = {}
     side: dict[tuple[int, int], list[tuple[int, float | None]]] = {}
+    near: dict[tuple[int, int], list[tuple[int, float | None]]] = {}
     for view in views:
         for j, row in enumerate(view.result.occupancy):
             for s, value in enumerate(row):
@@ -448,7 +469,12 @@ def merge_views(
                     continue
                 # The pipeline's even face levels show block ends: that slot itself is seen.
                 votes = direct if j % 2 == 0 else side
+                if votes is direct and cell[0] == levels - 1 and s == view.near_slot:
+                    votes = near
                 votes.setdefault(cell, []).append((int(value), view.hole_log_odds[j][s]))
+    for cell, votes in near.items():
+        if cell not in direct:
+            direct[cell] = votes
     occupancy = [[unknown_prior] * SLOTS for _ in range(levels)]
     unknown, conflicts = [], []
     for level in range(levels):
@@ -464,7 +490,7 @@ def merge_views(
             else:
                 evidence = sum(h for _, h in votes if h is not None)
                 occupancy[level][slot] = 0 if evidence > 0 else 1
-            seen = {v for v, _ in direct.get(cell, []) + side.get(cell, [])}
+            seen = {v for v, _ in direct.get(cell, []) + side.get(cell, []) + near.get(cell, [])}
             if len(seen) > 1:
                 conflicts.append(cell)
     return occupancy, unknown, conflicts
@@ -576,6 +602,8 @@ def perceive(
     exclude = (robot.held,) if robot.held else ()
     # Views that show no face (a one-level tower turned a quarter) add nothing: skip them.
     wanted = [math.radians(a) for a in config.view_angles_deg]
+    if config.read_top_from_both_sides:
+        wanted += _top_end_on_angles(levels - 1, wanted, config.odd_face)
     wanted = [
         a
         for a in wanted
@@ -583,6 +611,7 @@ def perceive(
     ]
     views: list[PerceivedView] = []
     truth = occupancy_of(world)
+    near_slot = _near_slot(camera, spec)
     for target in _visit_order(start, wanted):
         if abs(robot.turntable.angle_rad() - target) > 1e-9:
             robot.turn_to(target, exclude=exclude)
@@ -624,7 +653,18 @@ def perceive(
                     errors += int(value != _truth_at(truth, lv, sl))
         views.append(
             PerceivedView(
-                angle, k, bottom, frame.image, entry, result, frame, cell_map, occ_t, odds, errors
+                angle,
+                k,
+                bottom,
+                frame.image,
+                entry,
+                result,
+                frame,
+                cell_map,
+                occ_t,
+                odds,
+                errors,
+                near_slot,
             )
         )
     if config.return_to_start and abs(robot.turntable.angle_rad() - start) > 1e-9:
@@ -650,6 +690,24 @@ def perceive(
         end_angle_rad=robot.turntable.angle_rad(),
         arm_moved=arm_moved,
     )
+
+
+def _top_end_on_angles(top: int, angles_rad: Sequence[float], odd_face: str) -> list[float]:
+    """The quarter turns that show level ``top`` end-on and are not among ``angles_rad``."""
+    have = {quarter_turn_residual(a)[0] for a in angles_rad}
+    return [
+        k * _QUARTER
+        for k in range(4)
+        if k not in have and (top - _bottom_level(k, odd_face)) % 2 == 0
+    ]
+
+
+def _near_slot(camera: Camera, spec: TowerSpec) -> int | None:
+    """The view slot on the camera's side of the face (None for a camera square to it)."""
+    eye_x = float(camera.T_world_camera[0, 3])
+    if abs(eye_x) < 0.25 * spec.face_width_m:
+        return None
+    return next(s for s in (0, 2) if spec.slot_center_xy_m(0, s)[0] * eye_x > 0)
 
 
 def _view_log_odds(result: FrameResult, face_levels: int) -> list[list[float | None]]:

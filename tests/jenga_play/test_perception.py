@@ -8,14 +8,18 @@ from __future__ import annotations
 
 import json
 import math
+import types
 
 import numpy as np
 import pytest
 
+from jenga_play.opponents import place_exactly
 from jenga_play.perception import (
+    PerceivedView,
     PerceptionConfig,
     PerceptionError,
     arm_hides_tower,
+    merge_views,
     perceive,
     view_to_tower_cell,
 )
@@ -24,6 +28,7 @@ from jenga_vision.errors import JengaError
 from jenga_vision.tower import SLOTS, TowerSpec, parse_block_name
 from render.camera import front_camera_config, make_camera
 from render.frames import LABEL_OCCLUDER, block_label, face_corners_world
+from render.world import DispersionConfig
 
 # Side and centre holes on even and odd levels: L1S1 and L3S2 only the turned view shows (an
 # odd level's centre and back block), L5S0 both views (its front block, the centre behind it).
@@ -55,8 +60,9 @@ def test_every_cell_of_a_holed_tower_is_read_right(holed):
     assert p.occupancy == p.truth_occupancy, p.wrong_cells
     assert p.cell_errors == 0 and p.accuracy == 1.0
     assert p.unknown == [] and p.conflicts == []
-    # Two views, each a real pipeline run on its own pixels.
-    assert [v.quarter_turns for v in p.frames] == [0, 1]
+    # Three views, each a real pipeline run on its own pixels: 0 and 90 degrees see every
+    # cell end-on, 180 the top level's ends from its other side.
+    assert [v.quarter_turns for v in p.frames] == [0, 1, 2]
     for v in p.frames:
         assert v.image.shape == (480, 640, 3) and v.image.dtype == np.uint8
         assert v.errors == 0
@@ -180,9 +186,9 @@ def test_the_summary_is_json_without_images(holed):
     _, p = holed
     d = json.loads(json.dumps(p.to_dict()))
     assert d["occupancy"] == p.occupancy and d["cell_errors"] == 0
-    assert [v["angle_deg"] for v in d["views"]] == pytest.approx([0.0, 90.0], abs=1e-3)
+    assert [v["angle_deg"] for v in d["views"]] == pytest.approx([0.0, 90.0, 180.0], abs=1e-3)
     assert d["end_angle_deg"] == pytest.approx(0.0, abs=1e-4)
-    assert 0 < d["wall_s"] < 20  # measured 2.2 s on 2 cores
+    assert 0 < d["wall_s"] < 20  # measured 4.5 s on 2 cores (three views)
 
 
 def test_a_grown_tower_is_read_with_its_new_levels():
@@ -214,7 +220,8 @@ def test_a_grown_tower_is_read_with_its_new_levels():
         assert p.occupancy[9] == [1, 1, 0]
         assert p.occupancy == p.truth_occupancy, p.wrong_cells
         angles = [math.degrees(v.angle_rad) for v in p.frames]
-        assert angles == pytest.approx([0.0, 90.0], abs=1e-3)  # the servo holds within 5e-6
+        # The odd top level shows its ends at 90 and 270 degrees.
+        assert angles == pytest.approx([0.0, 90.0, 270.0], abs=1e-3)  # the servo holds 5e-6
         assert p.end_angle_rad == pytest.approx(0.4, abs=1e-6)
     finally:
         robot.close()
@@ -272,3 +279,64 @@ def test_a_world_without_visuals_is_refused():
 def test_bad_configs_are_refused(kwargs):
     with pytest.raises(JengaError):
         PerceptionConfig(**kwargs)
+
+
+def _fake_view(k, occupancy, log_odds, spec, near_slot=2):
+    """A view with only what merge_views reads: the pipeline's occupancy and the cell map."""
+    levels = len(occupancy)
+    cell_map = [[view_to_tower_cell(j, s, k, spec) for s in range(SLOTS)] for j in range(levels)]
+    result = types.SimpleNamespace(occupancy=occupancy)
+    return PerceivedView(
+        k * math.pi / 2, k, 0, None, {}, result, None, cell_map, [], log_odds, 0, near_slot
+    )
+
+
+def test_a_top_side_cell_goes_by_the_view_where_it_lies_on_the_cameras_far_side():
+    """A top-level gap on the camera's side shows its neighbour's side face and reads as a
+    block (measured: L18S2 of a 19-level tower, from 0 degrees); from the opposite face the
+    gap is on the far side. The far-side view wins even against confident hole log-odds; a
+    lower level's disagreement is still settled by the log-odds."""
+    spec = TowerSpec(levels=3)
+    full = [1, 1, 1]
+    none3 = [None] * SLOTS
+    # Truth: level 2 (the top) holds slots 0 and 1; level 0 slot 1 is a hole.
+    front = _fake_view(
+        0,
+        [[1, 0, 1], [1, None, None], full],
+        [[-3.0, 0.5, -3.0], none3, [-3.0, -3.0, -5.0]],
+        spec,
+    )
+    back = _fake_view(  # mirrored: view slot 0 is tower slot 2, on the camera's far side
+        2,
+        [[1, 1, 1], [1, None, None], [0, 1, 1]],
+        [[-3.0, -0.2, -3.0], none3, [1.0, -3.0, -3.0]],
+        spec,
+    )
+    occupancy, unknown, conflicts = merge_views([front, back], 3)
+    assert unknown == [(1, 1)]  # an odd level's centre shows only from a quarter turn
+    assert occupancy[2] == [1, 1, 0]
+    assert occupancy[0] == [1, 0, 1]  # log-odds 0.5 - 0.2 > 0: a hole
+    assert (2, 2) in conflicts and (0, 1) in conflicts
+    # Without a camera side (a camera square to the face) the log-odds decide the top too.
+    front.near_slot = back.near_slot = None
+    assert merge_views([front, back], 3)[0][2] == [1, 1, 1]
+
+
+def test_an_incomplete_top_of_a_tall_tower_is_read_from_both_sides():
+    """The 19th level holds its centre and slot 0 (Kimura et al.'s placing order).
+
+    Measured: from 0 and 90 degrees only, L18S2 reads as a block (the gap shows L18S1's side
+    face); with the look from 180 degrees every cell is right."""
+    robot = Robot.build(
+        TowerSpec(), seed=0, visual=True, dispersion=DispersionConfig(), settle_s=0.5
+    )
+    try:
+        for name in ("L1S1", "L2S1"):
+            robot.world.remove_block(name)
+            place_exactly(robot, name)
+        p = perceive(robot, rng=np.random.default_rng(0))
+        assert p.levels == 19 and p.truth_occupancy[18] == [1, 1, 0]
+        assert [v.quarter_turns for v in p.frames] == [0, 1, 2]
+        assert p.occupancy == p.truth_occupancy, p.wrong_cells
+    finally:
+        robot.close()
