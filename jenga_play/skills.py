@@ -121,7 +121,14 @@ class SkillConfig:
     lift_m : float
         How far the extracted block is lifted before it is taken away.
     push_depth_m : float
-        How far a centre block is pushed through (it then protrudes this much).
+        How far a centre block is pushed through (it then protrudes this much). It stands
+        free, ungripped, until the jaws take its far end, so it must still rest on both of
+        its supports: over a level whose centre is gone it lies on the two side blocks'
+        25 mm wide tops, and pushed 25 mm or more it leaves one of them and the level above
+        levers it down (measured: a 30 mm push of L2S1 over L1S0 and L1S2 of an 18-level
+        tower tilted it onto its neighbours, the pull jammed at 0.5 N and the block moved
+        5 mm on the next turn of the table, a fall). 20 mm leaves the jaws' 15 mm and 5 mm
+        of overlap.
     place_side_gap_m : float
         Extra lateral clearance a side block is placed with (the tower's own is 0.1 mm).
     grip_timeout_s : float
@@ -155,7 +162,7 @@ class SkillConfig:
     jaw_clearance_m: float = 0.010
     pull_extra_m: float = 0.005
     lift_m: float = 0.004
-    push_depth_m: float = 0.030
+    push_depth_m: float = 0.020
     place_side_gap_m: float = 0.0003
     grip_timeout_s: float = 1.0
     hold_s: float = 0.5
