@@ -1428,10 +1428,15 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
         tcp_at = target + d * (dims.length_m / 2.0 - arm.config.grip_length_m / 2.0)
         # Carried with its underside 6 mm above everything on the tower (the new level's
         # blocks included), then lowered straight down. The hand-over pose is 30 mm above the
-        # top, so the straight line there cannot touch the tower.
+        # as-built top, so the straight line from there cannot touch a tower of that height;
+        # a taller one (home is capped) is first climbed above, straight up beside it
+        # (measured: carried at home height, the block for L19S0 knocked L19S1 off).
         carry_z = max(tcp_at[2] + 0.006, robot.tower_top_z() + dims.height_m / 2.0 + 0.006)
         rec.work_along(np.array([0.0, 0.0, 1.0]))
         rec.phase("carry")
+        here = robot.tcp()
+        if here[2] < carry_z:
+            robot.move_line([here[0], here[1], carry_z], cfg.near_speed_mps, monitor=rec)
         robot.move_line([tcp_at[0], tcp_at[1], carry_z], cfg.free_speed_mps * 0.5, monitor=rec)
         arm.set_finger_collisions(False, except_bodies=[body])
         rec.phase("lower")

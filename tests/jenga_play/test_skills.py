@@ -14,9 +14,11 @@ import pytest
 
 from jenga_play import skills
 from jenga_play.margins import rank_candidates
+from jenga_play.opponents import place_exactly
 from jenga_play.skills import Robot, SkillError, extract, extract_side, place_on_top
 from jenga_play.tower_state import TowerState
 from jenga_vision.tower import TowerSpec, parse_block_name
+from render.world import DispersionConfig
 
 
 def _model(world):
@@ -217,6 +219,28 @@ def test_placing_a_level_on_top_aligns_each_block_within_a_millimetre_and_a_degr
         assert skills.next_place_slot(robot.world) == (5, 1)
         verdict = robot.world.watch(0.5)
         assert not verdict.collapsed
+    finally:
+        robot.close()
+
+
+def test_a_side_block_goes_on_beside_the_centre_above_the_home_height():
+    """A tower grown to 20 levels stands above the arm's (capped) home: the block is lifted
+    over the top before it is carried in (carried at home height, it knocked L19S1 off)."""
+    robot = Robot.build(TowerSpec(), seed=0, dispersion=DispersionConfig(), settle_s=0.5)
+    try:
+        for name in ("L1S1", "L2S1", "L3S1", "L4S1"):
+            robot.world.remove_block(name)
+            place_exactly(robot, name)
+        assert robot.world.levels == 20
+        # A block held at home hangs half its height below the TCP: below the tower's top.
+        home_z = skills.home_position(robot.arm.config, robot.world.spec)[2]
+        assert home_z - robot.world.spec.block_height_m / 2 < robot.tower_top_z()
+        robot.world.remove_block("L5S1")
+        r = place_on_top(robot, "L5S1")
+        assert r.outcome == "placed", r.reason
+        assert "L19S0" in robot.world.present
+        assert r.alignment["error_mm"] < 1.0  # measured 0.39 mm
+        assert r.others_max_displacement_m < 0.001  # measured 0.53 mm
     finally:
         robot.close()
 
