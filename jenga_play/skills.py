@@ -1063,6 +1063,41 @@ def choose_exit_end(world: JengaWorld, name: str) -> int:
     return 1 if hold(2) >= hold(0) else -1
 
 
+# A block of the same level sticking out this far past the face is in the way of the open
+# jaws: they collide with the tower until they are 6 mm from the end (SkillConfig.pre_grasp_m).
+_BLOCKING_PROTRUSION_M = 0.003
+
+
+def _neighbour_protrusion_m(robot: Robot, name: str, end: int) -> float:
+    """How far another block of ``name``'s level sticks out past the face at its ``end``."""
+    w = robot.world
+    level, _ = parse_block_name(name)
+    axis = _block_axis(robot.block_pose_tower(name)[1])
+    face_half = w.spec.face_width_m / 2.0
+    out = -math.inf
+    for other in w.present:
+        if other == name or parse_block_name(other)[0] != level:
+            continue
+        centre = robot.block_pose_tower(other)[0]
+        tip = end * float(centre[:2] @ axis[:2]) + w.placements[other].dims.length_m / 2.0
+        out = max(out, tip - face_half)
+    return out
+
+
+def _clear_end(robot: Robot, name: str, asked: int | None, preferred: int) -> int:
+    """The ``end`` to take ``name`` by: the jaws go to its other end, which must be clear.
+
+    A block left sticking out by an aborted attempt (a centre pushed through, a side block
+    half out) stands in the open jaws' way beside its level-mate's end (measured: the jaws
+    going for L2S0 pushed L2S1, left 20 mm out, back 5 mm, which reads as a falling tower).
+    """
+    for end in (preferred, -preferred) if asked is None else (asked,):
+        if _neighbour_protrusion_m(robot, name, -end) <= _BLOCKING_PROTRUSION_M:
+            return end
+    sides = "its end" if asked is not None else "both its ends"
+    raise SkillError(f"{name} cannot be gripped: a block of its level sticks out beside {sides}")
+
+
 def extract_side(
     robot: Robot,
     name: str,
@@ -1086,7 +1121,9 @@ def extract_side(
         loop's motion or force judgment).
     end : {1, -1}, optional
         Which end the block leaves by (+1: along its body x; it is gripped at the other end);
-        by default :func:`choose_exit_end`.
+        by default :func:`choose_exit_end`, or the other end where a block of its level sticks
+        out beside the end to be gripped. A gripped end that such a block blocks raises
+        :class:`SkillError`.
 
     Returns
     -------
@@ -1100,8 +1137,8 @@ def extract_side(
     if end not in (None, 1, -1):
         raise SkillError(f"end must be 1 or -1, got {end!r}")
     with _running(robot, name):
-        if name in robot.world.present and end is None:
-            end = choose_exit_end(robot.world, name)
+        if name in robot.world.present:
+            end = _clear_end(robot, name, end, choose_exit_end(robot.world, name))
         # The block leaves by its ``end`` end: the other end faces the arm.
         grip_end = None if end is None else -end
         return _extract(robot, name, False, max_force_N, should_abort, grip_end)
@@ -1117,7 +1154,8 @@ def extract_centre(
 ) -> SkillResult:
     """Push a centre block through with the nail, turn the table, grip and pull it out.
 
-    Parameters are those of :func:`extract_side`; ``end`` is the end pushed.
+    Parameters are those of :func:`extract_side`; ``end`` is the end pushed, and the far
+    end, gripped after the push, must be clear as a side block's gripped end.
     """
     _, slot = parse_block_name(name)
     if slot != 1:
@@ -1133,6 +1171,8 @@ def extract_centre(
             # The pushed end faces the arm and the block slides away from it: the same
             # direction as a side block gripped at its other end.
             end = choose_exit_end(robot.world, name)
+        if name in robot.world.present:
+            end = _clear_end(robot, name, end, end)
         return _extract(robot, name, True, max_force_N, should_abort, end)
 
 

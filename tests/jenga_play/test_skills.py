@@ -245,6 +245,28 @@ def test_a_side_block_goes_on_beside_the_centre_above_the_home_height():
         robot.close()
 
 
+def test_a_block_left_sticking_out_turns_its_neighbours_grip_to_their_other_end():
+    """L2S1 left 20 mm out (an aborted centre pull) is in the jaws' way at L2S0's end there."""
+    robot = Robot.build(TowerSpec(levels=5), seed=0)
+    try:
+        w = robot.world
+        pos, orn = w.block_pose("L2S1")
+        axis = skills._block_axis(orn)
+        w.remove_block("L2S1")
+        w.restore_block("L2S1", (pos + 0.02 * axis, orn))
+        assert skills._neighbour_protrusion_m(robot, "L2S0", 1) == pytest.approx(0.02, abs=1e-3)
+        assert abs(skills._neighbour_protrusion_m(robot, "L2S0", -1)) < 0.001  # L2S2, flush
+        # The jaws go to the end opposite the one the block leaves by (end -1 grips at +1).
+        assert skills._clear_end(robot, "L2S0", None, -1) == 1
+        assert skills._clear_end(robot, "L2S0", None, 1) == 1
+        with pytest.raises(SkillError, match="sticks out"):
+            skills._clear_end(robot, "L2S0", -1, -1)
+        # A centre is gripped at its far end after the push: the same test, for L3's blocks.
+        assert skills._clear_end(robot, "L3S1", None, -1) == -1
+    finally:
+        robot.close()
+
+
 def test_a_centre_block_is_pushed_through_turned_and_pulled_out():
     robot = Robot.build(TowerSpec(levels=5), seed=4)
     try:
