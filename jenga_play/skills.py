@@ -113,7 +113,7 @@ class SkillConfig:
         starts.
     keepout_radius_m : float
         During free moves the fingertips stay this far from the tower's axis unless the hand is
-        above the tower's top (the tower's corners are 53 mm out, a pushed block 30 mm more).
+        above the tower's top (the tower's corners are 53 mm out, a pushed block 20 mm more).
     jaw_clearance_m : float
         How much wider than the block the jaws open before going in.
     pull_extra_m : float
@@ -1448,9 +1448,20 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
     )
     nominal_t = np.array([nx, ny, support + dims.height_m / 2.0])
     axis_t = np.array([0.0, 1.0, 0.0]) if level % 2 == 0 else np.array([1.0, 0.0, 0.0])
-    # Slots lie along x on even levels and along y on odd ones; a side block goes a little out.
+    # Slots lie along x on even levels and along y on odd ones; a side block goes a little out,
+    # and clear of where the level's centre block really lies (a side block lowered onto the
+    # edge of a centre placed 0.3 mm off rests on it, tilted, 6 mm high: measured, a fall).
     slot_dir = np.array([1.0, 0.0, 0.0]) if level % 2 == 0 else np.array([0.0, 1.0, 0.0])
-    target_t = nominal_t + slot_dir * cfg.place_side_gap_m * (slot - 1)
+    out = float(slot - 1)
+    offset = cfg.place_side_gap_m * out
+    centre = f"L{level}S1"
+    if slot != 1 and centre in w.present:
+        c = float(robot.block_pose_tower(centre)[0] @ slot_dir)
+        half_widths = (w.placements[centre].dims.width_m + dims.width_m) / 2.0
+        nominal_side = float(nominal_t @ slot_dir)
+        clear = c + out * (half_widths + spec.lateral_clearance_m + cfg.place_side_gap_m)
+        offset = out * max(out * (clear - nominal_side), cfg.place_side_gap_m)
+    target_t = nominal_t + slot_dir * offset
     opening = min(arm.config.max_opening_m, dims.width_m + cfg.jaw_clearance_m)
     try:
         rec.phase("hand over")
@@ -1464,14 +1475,21 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
         rot = rotate_z(robot.turntable.angle_rad())
         target = rot @ target_t
         d = rot @ (axis_t * sign)  # toward the arm
-        # The block goes straight into its slot, flush with the face.
-        tcp_at = target + d * (dims.length_m / 2.0 - arm.config.grip_length_m / 2.0)
+        # The block goes straight into its slot, flush with the face. The jaws close slowly
+        # and the handed-over block falls a little meanwhile (measured: 0.8 mm, once 8 mm,
+        # which carried it into the top of the tower): the TCP is placed so that the block,
+        # where it really sits in the jaws, lands on the slot.
+        tcp_now, hand_now = arm.tcp_pose()
+        in_hand = hand_now.T @ (w.block_pose(name)[0] - tcp_now)
+        hand_then = kinematics.tcp_rotation(math.atan2(-d[1], -d[0]), *robot._attitude)
+        tcp_at = target - hand_then @ in_hand
+        hang = float(tcp_now[2] - w.block_pose(name)[0][2])
         # Carried with its underside 6 mm above everything on the tower (the new level's
         # blocks included), then lowered straight down. The hand-over pose is 30 mm above the
         # as-built top, so the straight line from there cannot touch a tower of that height;
         # a taller one (home is capped) is first climbed above, straight up beside it
         # (measured: carried at home height, the block for L19S0 knocked L19S1 off).
-        carry_z = max(tcp_at[2] + 0.006, robot.tower_top_z() + dims.height_m / 2.0 + 0.006)
+        carry_z = max(tcp_at[2] + 0.006, robot.tower_top_z() + hang + dims.height_m / 2.0 + 0.006)
         rec.work_along(np.array([0.0, 0.0, 1.0]))
         rec.phase("carry")
         here = robot.tcp()
