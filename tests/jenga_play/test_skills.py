@@ -223,6 +223,31 @@ def test_placing_a_level_on_top_aligns_each_block_within_a_millimetre_and_a_degr
         robot.close()
 
 
+def test_a_block_sitting_off_in_the_jaws_is_still_placed_on_its_slot(monkeypatch):
+    """The handed-over block is placed where it really is in the jaws, not where it should be
+    (here 1.5 mm further out along the approach and 3 mm low, as a block that slipped)."""
+    robot = Robot.build(TowerSpec(levels=5), seed=2, parked=["L4S1"])
+    handed = robot.hand_over
+
+    def slipped(name):
+        handed(name)
+        w = robot.world
+        pos, orn = w.block_pose(name)
+        approach = robot.arm.tcp_pose()[1][:, 0]
+        moved = pos + 0.0015 * approach - np.array([0.0, 0.0, 0.003])
+        w.client.resetBasePositionAndOrientation(w.block_ids[name], moved.tolist(), orn)
+        robot.hold_still(0.05)
+
+    monkeypatch.setattr(robot, "hand_over", slipped)
+    try:
+        r = place_on_top(robot, "L4S1")
+        assert r.outcome == "placed", r.reason
+        assert r.alignment["error_mm"] < 0.5  # measured 0.04 mm (1.5 mm off without the fix)
+        assert r.others_max_displacement_m < 0.001
+    finally:
+        robot.close()
+
+
 def test_a_side_block_goes_on_beside_the_centre_above_the_home_height():
     """A tower grown to 20 levels stands above the arm's (capped) home: the block is lifted
     over the top before it is carried in (carried at home height, it knocked L19S1 off)."""
