@@ -230,7 +230,10 @@ class SkillResult:
     peak_force_N : float
         The largest pull force while the block was in the tower.
     peak_model_force_N : float
-        ``mu * (N_above + N_below)`` at the instant of that peak.
+        ``mu * (N_above + N_below)`` at that peak, averaged over the wrist sensor's window
+        ending there: the sensor reads a mean over its window (``ArmConfig.ft_window``
+        physics steps), and the contact forces it is compared with jitter by about 10 %
+        from one step to the next.
     block_pose, block_pose_tower : tuple of numpy.ndarray or None
         The block's final position and quaternion in the world and the tower frame (for an
         extraction, just before it was taken away).
@@ -923,7 +926,10 @@ def _finish(
     if pull_window is not None and pull_window[1] > pull_window[0]:
         seg = force[pull_window[0] : pull_window[1]]
         i = int(np.argmax(seg))
-        peak, peak_model = float(seg[i]), float(model[pull_window[0] + i])
+        span = robot.arm.config.ft_window * w.physics.time_step_s / robot.config.tick_s
+        j = pull_window[0] + i
+        first = max(pull_window[0], j + 1 - max(1, round(span)))
+        peak, peak_model = float(seg[i]), float(model[first : j + 1].mean())
     aligned = alignment() if alignment is not None else None
     if aligned is not None and outcome == "placed":
         limit = robot.config.place_fail_mm
