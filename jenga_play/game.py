@@ -538,7 +538,10 @@ class Game:
             # The perceived top was wrong: the hand finds the top where it really is.
             level, slot = skills.next_place_slot(robot.world)
             res = skills.place_on_top(robot, name, level=level, slot=slot)
-        self._placed_at = (level, slot) if res.outcome == "placed" else None
+        # A block misplaced by more than the skill accepts still lies in its slot (the skill
+        # names it after the slot, skills.place_on_top): the robot remembers it there.
+        here = f"L{level}S{slot}" in robot.world.present
+        self._placed_at = (level, slot) if res.outcome == "placed" or here else None
         details = {
             "outcome": res.outcome,
             "reason": res.reason,

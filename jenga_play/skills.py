@@ -1432,9 +1432,19 @@ def place_on_top(
         raise SkillError(f"slot {target} is taken")
     with _running(robot, name):
         result = _place(robot, name, level, slot)
-    if result.outcome == "placed" and name != target and name in w.present:
+    if name != target and name in w.present and _rests_at_level(robot, name, level):
+        # A misplaced block (more than place_fail_mm off) still lies on the top level: it
+        # takes that level's slot name, or the world would keep it at the level it came from
+        # (measured: a block misplaced 2.7 mm at L18S2 was still counted as L3S1).
         w.rename_block(name, target)
     return result
+
+
+def _rests_at_level(robot: Robot, name: str, level: int) -> bool:
+    """Whether block ``name`` lies within half a block height of ``level``'s middle."""
+    h = robot.world.spec.block_height_m
+    z = float(robot.block_pose_tower(name)[0][2])
+    return abs(z - (level + 0.5) * h) < 0.5 * h
 
 
 def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:

@@ -248,6 +248,19 @@ def test_a_block_sitting_off_in_the_jaws_is_still_placed_on_its_slot(monkeypatch
         robot.close()
 
 
+def test_a_misplaced_block_takes_the_name_of_the_slot_it_lies_in():
+    """A placement judged misplaced (here: any error counts) leaves the block on the top
+    level; it is known by that slot, not by the level it came from."""
+    robot = Robot.build(TowerSpec(levels=5), seed=2, config=skills.SkillConfig(place_fail_mm=1e-6))
+    try:
+        robot.world.remove_block("L2S1")
+        r = place_on_top(robot, "L2S1")
+        assert r.outcome == "failed" and r.reason.startswith("misplaced"), r.reason
+        assert "L5S1" in robot.world.present and "L2S1" not in robot.world.present
+    finally:
+        robot.close()
+
+
 def test_a_side_block_goes_on_beside_the_centre_above_the_home_height():
     """A tower grown to 20 levels stands above the arm's (capped) home: the block is lifted
     over the top before it is carried in (carried at home height, it knocked L19S1 off)."""
