@@ -375,18 +375,23 @@ class Game:
             return f"wall-time limit ({c.max_wall_s:.0f} s) reached"
         return None
 
-    def _judge(self, result_collapsed: bool) -> tuple[bool, str]:
-        """Watch the tower and say whether it has collapsed."""
+    def _judge(self, result_collapsed: bool, own: str | None = None) -> tuple[bool, str]:
+        """Watch the tower and say whether it has collapsed.
+
+        ``own`` is the block the attempt moved: left in the tower, it is not judged (Jenga's
+        rules do not count the block a player is moving).
+        """
         w = self.robot.world
         if result_collapsed:
             return True, "the tower fell during the attempt"
-        verdict = w.watch(self.config.judge_s)
+        exclude = (own,) if own is not None and own in w.present else ()
+        verdict = w.watch(self.config.judge_s, exclude=exclude)
         if verdict.collapsed:
             return True, (
                 f"the tower fell after the attempt ({verdict.worst_block} moved "
                 f"{verdict.max_drift_m * 1000:.1f} mm)"
             )
-        fallen = fallen_blocks(self.robot)
+        fallen = [n for n in fallen_blocks(self.robot) if n not in exclude]
         if fallen:
             return True, f"blocks left their levels: {', '.join(fallen[:4])}"
         w.set_reference()
@@ -487,7 +492,15 @@ class Game:
         reason = watch.reason if outcome == "aborted_motion" else result.reason
         if choice.name in w.present:
             w.reference[choice.name] = w.block_pose(choice.name)
-        collapsed, why = self._judge(result.collapsed)
+        collapsed, why = self._judge(result.collapsed, own=choice.name)
+        if choice.name in w.present and choice.name in fallen_blocks(robot):
+            # The block the robot was moving fell out of the tower and the tower stands:
+            # by Jenga's rules that is not a fall. The block is gone from the tower, not
+            # extracted (measured: two of two `combined` games ended this way).
+            w.remove_block(choice.name)
+            self._placed_at = None
+            self._own_move(choice.name)
+            why = (why + "; " if why else "") + "it fell out of the tower, which stands"
         placed = None
         if outcome == "extracted" and not collapsed and cfg.place_on_top:
             placed = self._place(choice.name)

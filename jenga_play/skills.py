@@ -910,12 +910,15 @@ def _finish(
     """Watch the tower for ``hold_s`` and gather the result."""
     w = robot.world
     collapsed = "falling" in reason
+    own: tuple[str, ...] = ()
     if rec.name in w.present:
         # The skill moved this block on purpose (a pull stopped half-way, a placement): the
-        # tower is judged by the others.
+        # tower is judged by the others, as Jenga's rules judge it (a player's own block
+        # falling out is not the tower falling; the game decides what becomes of it).
         w.reference[rec.name] = w.block_pose(rec.name)
+        own = (rec.name,)
     if not collapsed and robot.config.hold_s > 0:
-        verdict = w.watch(robot.config.hold_s, stop_at_rest=False)
+        verdict = w.watch(robot.config.hold_s, stop_at_rest=False, exclude=own)
         if verdict.collapsed:
             collapsed = True
             outcome, reason = "failed", f"the tower fell ({verdict.worst_block} moved)"

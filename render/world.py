@@ -14,7 +14,7 @@ import contextlib
 import dataclasses
 import math
 import tempfile
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Collection, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -568,6 +568,7 @@ class JengaWorld:
         criteria: CollapseCriteria = CollapseCriteria(),
         stop_at_rest: bool = True,
         check_every_s: float = 1.0 / 60.0,
+        exclude: Collection[str] = (),
     ) -> Verdict:
         """Simulate up to ``seconds`` and judge whether the tower fell.
 
@@ -575,7 +576,9 @@ class JengaWorld:
         ``stop_at_rest``, once every block has stayed slower than the rest limits for
         ``criteria.rest_window_s``; the tower is then judged by how far its blocks rest from
         their reference poses. At the end of ``seconds`` the same judgment is made on the
-        blocks as they are; a tower still moving then is reported not at rest.
+        blocks as they are; a tower still moving then is reported not at rest. Blocks in
+        ``exclude`` are not judged (the block a player is moving: Jenga's rules do not count
+        it falling), though they still count for being at rest.
         """
         start = self.time_s
         rest_since: float | None = None
@@ -583,6 +586,8 @@ class JengaWorld:
         while True:
             displaced: tuple[float, str] | None = None
             for name, (drift, tilt) in self.motion_from_reference().items():
+                if name in exclude:
+                    continue
                 max_drift = max(max_drift, drift)
                 max_tilt = max(max_tilt, tilt)
                 if drift > criteria.fall_drift_m or tilt > criteria.fall_tilt_deg:

@@ -374,6 +374,22 @@ def test_watch_stops_early_at_rest():
         assert verdict.watched_s < 0.5
 
 
+def test_watch_does_not_judge_an_excluded_block():
+    """A block taken off the top and dropped beside the tower is a fall, unless it is the
+    block being moved (Jenga's rules), which ``exclude`` names."""
+    with _world() as world:
+        world.step(0.2)
+        world.set_reference()
+        top = f"L{world.levels - 1}S0"
+        pos, orn = world.block_pose(top)
+        world.client.resetBasePositionAndOrientation(
+            world.block_ids[top], [pos[0] + 0.2, pos[1], 0.0075], orn
+        )
+        assert world.watch(0.2).collapsed
+        verdict = world.watch(0.2, exclude=(top,))
+        assert not verdict.collapsed and verdict.worst_block is None
+
+
 # ----------------------------------------------------------------------------- divergence
 def test_exploding_block_raises_physics_diverged():
     with _world() as world:
