@@ -561,9 +561,15 @@ class Game:
             "alignment": res.alignment,
             "wall_slot": None,
         }
-        collapsed, why = self._judge(res.collapsed)
+        # A block that did not come to lie in its slot keeps its old name; it is the block
+        # being moved, which Jenga's rules do not judge.
+        collapsed, why = self._judge(res.collapsed, own=name)
+        w = robot.world
+        if not collapsed and name in w.present and name in fallen_blocks(robot):
+            w.remove_block(name)
+            why = "it fell off the top, which stands"
         if res.outcome != "placed" and not collapsed:
-            why = f"placing failed: {res.reason}"
+            why = f"placing failed: {res.reason}" + (f"; {why}" if why else "")
         return res.outcome == "placed", collapsed, why, details
 
     def robot_turn(self) -> str | None:

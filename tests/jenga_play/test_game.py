@@ -5,6 +5,7 @@ in ``test_game_vision.py``); each builds real pybullet worlds and runs the real 
 """
 
 import json
+import types
 
 import numpy as np
 import pytest
@@ -71,6 +72,30 @@ def test_a_short_game_extracts_places_aborts_and_logs_every_attempt():
         assert len(r["profile"]["t_s"]) == len(r["profile"]["force_N"]) > 10
     assert records[0]["peak_force_N"] <= 0.02 + 0.01
     json.dumps(records)  # every record is JSON
+
+
+def test_a_block_that_falls_off_while_being_placed_is_not_the_tower_falling(monkeypatch):
+    """Jenga's rules do not judge the block being moved: the hand lets it drop beside the
+    tower (a stand-in for a placement that tipped off), the tower stands, the game goes on."""
+    from jenga_play import skills
+
+    def drop_it(robot, name, **_):
+        w = robot.world
+        w.restore_block(name, ([0.25, 0.0, 0.0075], [0.0, 0.0, 0.0, 1.0]))
+        w.step(0.3)  # it lands on the table
+        return types.SimpleNamespace(
+            outcome="failed", reason="misplaced: dropped", alignment=None, collapsed=False
+        )
+
+    monkeypatch.setattr(skills, "place_on_top", drop_it)
+    records = []
+    strategy = _Scripted([Choice("L2S1", max_force_N=0.5)])
+    config = GameConfig(levels=6, perception="truth", max_turns=1)
+    result = play(strategy, config, seed=1, on_attempt=records.append)
+    assert [r["outcome"] for r in records] == ["extracted"], records
+    assert "fell off the top, which stands" in records[0]["reason"]
+    assert not result.collapsed and result.extracted == 1 and result.placed == 0
+    assert result.final_levels == 6
 
 
 def test_fallen_blocks_sees_a_block_that_left_its_level():
