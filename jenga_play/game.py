@@ -379,7 +379,8 @@ class Game:
         """Watch the tower and say whether it has collapsed.
 
         ``own`` is the block the attempt moved: left in the tower, it is not judged (Jenga's
-        rules do not count the block a player is moving).
+        rules do not count the block a player is moving). If it has left its level and the
+        tower stands, it is taken away: it is gone from the tower.
         """
         w = self.robot.world
         if result_collapsed:
@@ -391,9 +392,12 @@ class Game:
                 f"the tower fell after the attempt ({verdict.worst_block} moved "
                 f"{verdict.max_drift_m * 1000:.1f} mm)"
             )
-        fallen = [n for n in fallen_blocks(self.robot) if n not in exclude]
-        if fallen:
-            return True, f"blocks left their levels: {', '.join(fallen[:4])}"
+        fallen = fallen_blocks(self.robot)
+        others = [n for n in fallen if n not in exclude]
+        if others:
+            return True, f"blocks left their levels: {', '.join(others[:4])}"
+        if own in fallen:
+            w.remove_block(own)
         w.set_reference()
         return False, ""
 
@@ -492,15 +496,15 @@ class Game:
         reason = watch.reason if outcome == "aborted_motion" else result.reason
         if choice.name in w.present:
             w.reference[choice.name] = w.block_pose(choice.name)
+        left_in = choice.name in w.present
         collapsed, why = self._judge(result.collapsed, own=choice.name)
-        if choice.name in w.present and choice.name in fallen_blocks(robot):
+        if left_in and choice.name not in w.present:
             # The block the robot was moving fell out of the tower and the tower stands:
             # by Jenga's rules that is not a fall. The block is gone from the tower, not
             # extracted (measured: two of two `combined` games ended this way).
-            w.remove_block(choice.name)
             self._placed_at = None
             self._own_move(choice.name)
-            why = (why + "; " if why else "") + "it fell out of the tower, which stands"
+            why = "it fell out of the tower, which stands"
         placed = None
         if outcome == "extracted" and not collapsed and cfg.place_on_top:
             placed = self._place(choice.name)
@@ -563,10 +567,9 @@ class Game:
         }
         # A block that did not come to lie in its slot keeps its old name; it is the block
         # being moved, which Jenga's rules do not judge.
+        left_in = name in robot.world.present
         collapsed, why = self._judge(res.collapsed, own=name)
-        w = robot.world
-        if not collapsed and name in w.present and name in fallen_blocks(robot):
-            w.remove_block(name)
+        if left_in and name not in robot.world.present:
             why = "it fell off the top, which stands"
         if res.outcome != "placed" and not collapsed:
             why = f"placing failed: {res.reason}" + (f"; {why}" if why else "")

@@ -1147,7 +1147,8 @@ def extract_side(
         raise SkillError(f"end must be 1 or -1, got {end!r}")
     with _running(robot, name):
         if name in robot.world.present:
-            end = _clear_end(robot, name, end, choose_exit_end(robot.world, name))
+            preferred = choose_exit_end(robot.world, name) if end is None else end
+            end = _clear_end(robot, name, end, preferred)
         # The block leaves by its ``end`` end: the other end faces the arm.
         grip_end = None if end is None else -end
         return _extract(robot, name, False, max_force_N, should_abort, grip_end)
@@ -1172,15 +1173,15 @@ def extract_centre(
     if end not in (None, 1, -1):
         raise SkillError(f"end must be 1 or -1, got {end!r}")
     with _running(robot, name):
-        if name in robot.world.present and end is None:
-            # As for a side block, the way the block slides decides which block of the level
-            # above it drags (choose_exit_end). Left to the table's nearest angle, the same
-            # loose centre was pushed from either end depending on where the last look left
-            # the table, and read 0.05 N one way and 0.45 N the other (measured, 18 levels).
-            # The pushed end faces the arm and the block slides away from it: the same
-            # direction as a side block gripped at its other end.
-            end = choose_exit_end(robot.world, name)
         if name in robot.world.present:
+            if end is None:
+                # As for a side block, the way the block slides decides which block of the
+                # level above it drags (choose_exit_end). Left to the table's nearest angle,
+                # the same loose centre was pushed from either end depending on where the
+                # last look left the table, and read 0.05 N one way and 0.45 N the other
+                # (measured, 18 levels). The pushed end faces the arm and the block slides
+                # away from it: the same direction as a side block gripped at its other end.
+                end = choose_exit_end(robot.world, name)
             end = _clear_end(robot, name, end, end)
         return _extract(robot, name, True, max_force_N, should_abort, end)
 
@@ -1499,10 +1500,11 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
         # which carried it into the top of the tower): the TCP is placed so that the block,
         # where it really sits in the jaws, lands on the slot.
         tcp_now, hand_now = arm.tcp_pose()
-        in_hand = hand_now.T @ (w.block_pose(name)[0] - tcp_now)
+        held_at = w.block_pose(name)[0]
+        in_hand = hand_now.T @ (held_at - tcp_now)
         hand_then = kinematics.tcp_rotation(math.atan2(-d[1], -d[0]), *robot._attitude)
         tcp_at = target - hand_then @ in_hand
-        hang = float(tcp_now[2] - w.block_pose(name)[0][2])
+        hang = float(tcp_now[2] - held_at[2])
         # Carried with its underside 6 mm above everything on the tower (the new level's
         # blocks included), then lowered straight down. The hand-over pose is 30 mm above the
         # as-built top, so the straight line from there cannot touch a tower of that height;
