@@ -77,6 +77,10 @@ __all__ = [
     "place_on_top",
 ]
 
+# Share of the hand's measured offset from a held line added to the targets each tick
+# (Robot.move_line's hold_line): an integral outer loop, well inside the servos' bandwidth.
+_LINE_GAIN = 0.2
+_LINE_MAX_M = 150e-6
 _STATUS = {"extracted": "done", "placed": "done", "aborted": "aborted", "failed": "failed"}
 
 AbortCheck = Callable[[float, float, "Robot"], bool]
@@ -498,6 +502,7 @@ class Robot:
         attitude: tuple[float, float] | None = None,
         accel_mps2: float | None = None,
         monitor: Callable[[], None] | None = None,
+        hold_line: bool = False,
     ) -> None:
         """Move the TCP along the straight line to ``target_m``.
 
@@ -507,6 +512,15 @@ class Robot:
         unreachable point anywhere raises :class:`jenga_play.kinematics.UnreachableError`
         before the arm moves; then every tick's joint targets and feed-forward speeds go to the
         servos. ``monitor`` runs after every tick.
+
+        With ``hold_line`` the TCP is held on the line sideways (horizontally across it):
+        each tick the measured TCP's offset from the line (forward kinematics of the joints)
+        is integrated into the next targets, as a Cartesian outer loop on the servos, up to
+        0.15 mm. Without it the servos leave the hand 30-60 um beside a pull's line, and
+        pybullet's two friction directions push a sliding block sideways with up to mu N: a
+        side block pressed on its level-mate (dispersion leaves 0-0.1 mm between them) and
+        that contact's friction added to the pull. The bound keeps a block held against a
+        neighbour from being pushed harder (a centre block, unbounded: 0.31 N, not 0.05 N).
         """
         cfg, arm = self.config, self.arm
         start = self.tcp()
@@ -524,15 +538,33 @@ class Robot:
             for si, a in zip(s, a0 + np.outer(frac, a1 - a0), strict=True)
         ]
         prev = kinematics.inverse(start, arm.config, approach_rad=a0[0], roll_rad=a0[1])
+        offset = np.zeros(3)
+        # The line held is the one through where the hand really is now: the servos leave it
+        # off its target at rest too, and whatever it holds sits where it really is.
+        origin = arm.tcp_pose()[0] if hold_line else start
         try:
-            for q in path:
+            for si, q, a in zip(s, path, a0 + np.outer(frac, a1 - a0), strict=True):
+                if hold_line:
+                    here = arm.tcp_pose()[0]
+                    across = np.array([-unit[1], unit[0], 0.0])
+                    across /= max(float(np.linalg.norm(across)), 1e-12)
+                    offset += _LINE_GAIN * ((origin - here) @ across) * across
+                    # Bounded: a hand held off the line by what it holds (a block pressed on
+                    # a neighbour) must not wind up and push harder.
+                    size = float(np.linalg.norm(offset))
+                    if size > _LINE_MAX_M:
+                        offset *= _LINE_MAX_M / size
+                    q = kinematics.inverse(
+                        start + unit * si + offset, arm.config, approach_rad=a[0], roll_rad=a[1]
+                    )
                 arm.command(q, (q - prev) / cfg.tick_s)
                 prev = q
                 self._tick(monitor)
         finally:
             # Wherever the move stopped, the servos hold the last target.
             arm.command(prev)
-            self._target = kinematics.forward(prev, arm.config)[0]
+            # Where the line was commanded to be (less the correction that held it there).
+            self._target = kinematics.forward(prev, arm.config)[0] - offset
             self._attitude = (float(prev[1] + prev[2] + prev[3]), float(prev[4]))
 
     def _reach_m(self, holding: str | None) -> float:
@@ -1268,6 +1300,7 @@ def _extract(
                     cfg.pull_speed_mps,
                     accel_mps2=cfg.pull_accel_mps2,
                     monitor=monitor,
+                    hold_line=True,
                 )
             finally:
                 # The peak counts while the block is still in the tower.

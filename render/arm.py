@@ -134,7 +134,10 @@ class ArmConfig:
         Time constants of the integral terms that take steady loads off the springs
         (``inf``: none; the hand's own weight is fed forward from pybullet's inverse dynamics).
     ft_window : int
-        Physics steps the F/T reading averages over (its bandwidth).
+        Physics steps the F/T reading averages over (its bandwidth): 16 steps, 33 ms. Over 8
+        a loose block's pull read its breakaway's 10 ms transient, 35 % above the friction
+        mu N gives over the same window (measured on L4S0 of an 18-level tower); a force
+        abort 33 ms later is 1 mm of a 30 mm/s pull.
     """
 
     base_xy_m: tuple[float, float] = (0.0, -0.37)
@@ -175,7 +178,7 @@ class ArmConfig:
     ft_stiffness_N_per_m: tuple[float, float, float] = (4000.0, 300.0, 300.0)
     ft_damping_Ns_per_m: tuple[float, float, float] = (20.0, 8.0, 8.0)
     ft_integral_s: tuple[float, float, float] = (0.2, math.inf, math.inf)
-    ft_window: int = 8
+    ft_window: int = 16
 
     def __post_init__(self) -> None:
         lengths = (
@@ -1027,7 +1030,7 @@ class Arm:
 
         What the wrist applies to the hand to hold it: against gravity, inertia and every
         contact the hand has, averaged over the last ``ArmConfig.ft_window`` physics steps
-        (the sensor's bandwidth: 16.7 ms by default; a servo update every other step rings
+        (the sensor's bandwidth: 33 ms by default; a servo update every other step rings
         the springs at the step rate by +-0.16 N, which the average removes). Untared; the
         sensor frame is the palm frame (within the springs' micrometre deflections).
         """
