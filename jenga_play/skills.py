@@ -105,9 +105,11 @@ class SkillConfig:
     pull_speed_mps : float
         Pull speed (physics-notes.md measured pulls at 3 cm/s).
     pull_accel_mps2 : float
-        Acceleration to and from the pull speed. Slower starts read higher: pybullet's
-        friction anchors hold a slowly creeping block harder (measured on a loose block:
-        +18 % over mu N at 0.1 m/s^2, +48 % at 0.05 m/s^2).
+        Acceleration to and from the pull speed. While the hand accelerates, the wrist reads
+        more than the tower's friction on the block (its inertia, and what the hand's inertia
+        compensation leaves): at 0.1 m/s^2 the loosest block of the survey (L12S2 of an
+        18-level tower, 0.028 N) read +32 %, at 0.05 m/s^2 +26 %. Before the pull held its
+        line, slower starts read higher (a block creeping on its level-mate: +48 %).
     push_speed_mps : float
         Nail push speed (centre blocks).
     standoff_m : float
@@ -158,7 +160,7 @@ class SkillConfig:
     free_accel_mps2: float = 0.6
     near_speed_mps: float = 0.03
     pull_speed_mps: float = 0.03
-    pull_accel_mps2: float = 0.1
+    pull_accel_mps2: float = 0.05
     push_speed_mps: float = 0.02
     standoff_m: float = 0.03
     pre_grasp_m: float = 0.006
@@ -627,10 +629,57 @@ class Robot:
         half = max(self.arm.config.finger_height_m, self.world.spec.block_height_m) / 2.0
         above = min(out[2], target[2]) - half >= self.tower_top_z() + 0.005
         if not (above or _segment_distance_xy(out, target) >= cfg.keepout_radius_m + reach):
-            # Round by the start's distance from the axis, at the higher of the two heights.
-            via = np.array([target[0], out[1], max(out[2], target[2])])
-            self.move_line(via, cfg.free_speed_mps, attitude=level, monitor=monitor)
+            for via in self._round_by(out, target, reach):
+                self.move_line(via, cfg.free_speed_mps, attitude=level, monitor=monitor)
         self.move_line(target, cfg.free_speed_mps, attitude=level, monitor=monitor)
+
+    def _round_by(self, start: np.ndarray, target: np.ndarray, reach: float) -> list[np.ndarray]:
+        """The points a free move goes by when the straight line would pass too close.
+
+        A corner of the rectangle the two points span, at the higher of the two heights (the
+        one at the target's x first), else the home point at that height and a corner from
+        there. The arm folds short of its base: from the parking pose beside the tower
+        (PerceptionConfig.aside_offset_m), the corner at the target's x needed the elbow past
+        its limit for every target that needs a corner at all (48 of 48 on a grid), and the
+        route by the home point reaches all of them.
+        """
+        z = max(start[2], target[2])
+
+        def corners(a: np.ndarray) -> list[np.ndarray]:
+            return [np.array([target[0], a[1], z]), np.array([a[0], target[1], z])]
+
+        def route_from(a: np.ndarray) -> list[np.ndarray] | None:
+            for c in corners(a):
+                if self._free_line(a, c, reach) and self._free_line(c, target, reach):
+                    return [c]
+            return None
+
+        route = route_from(start)
+        if route is not None:
+            return route
+        stage = home_position(self.arm.config, self.world.spec)
+        stage[2] = z
+        if self._free_line(start, stage, reach):
+            if self._free_line(stage, target, reach):
+                return [stage]
+            after = route_from(stage)
+            if after is not None:
+                return [stage, *after]
+        # As before: the move itself says what it cannot reach.
+        return corners(start)[:1]
+
+    def _free_line(self, a: np.ndarray, b: np.ndarray, reach: float, step_m: float = 0.005) -> bool:
+        """Whether the level hand can follow the line from ``a`` to ``b``, clear of the tower."""
+        n = max(2, int(np.ceil(np.linalg.norm(b - a) / step_m)) + 1)
+        try:
+            for t in np.linspace(0.0, 1.0, n):
+                p = a + t * (b - a)
+                if not self._clear(p, reach):
+                    return False
+                kinematics.inverse(p, self.arm.config)
+        except kinematics.UnreachableError:
+            return False
+        return True
 
     # ------------------------------------------------------------------ the turntable
     def aligning_angle(self, pos_t, axis_t, end: int | None = None) -> tuple[float, int]:

@@ -15,6 +15,7 @@ import pytest
 from jenga_play import skills
 from jenga_play.margins import rank_candidates
 from jenga_play.opponents import place_exactly
+from jenga_play.perception import PerceptionConfig
 from jenga_play.skills import Robot, SkillError, extract, extract_side, place_on_top
 from jenga_play.tower_state import TowerState
 from jenga_vision.tower import TowerSpec, parse_block_name
@@ -87,6 +88,24 @@ def test_the_arm_and_the_world_are_clean_after_a_skill(loose_side):
     assert not robot.busy
     assert robot.held is None
     assert robot._clear(robot.tcp(), robot._reach_m(None))
+
+
+def test_a_free_move_from_the_parking_pose_reaches_the_far_side_of_the_tower():
+    # The perception's parking pose (left of the tower, 15 cm before the base): the corner
+    # at the target's x lies 0.17 m from the base, where the arm folds past its elbow limit
+    # ("needs elbow = -149.0 deg"); the move goes by the home point instead.
+    robot = Robot.build(TowerSpec(levels=9), seed=0, settle_s=0.2)
+    try:
+        bx, by = robot.arm.config.base_xy_m
+        dx, dy, z = PerceptionConfig().aside_offset_m
+        robot.move_clear(np.array([bx + dx, by + dy, z]))
+        for target in ([0.12, -0.05, 0.03], [0.08, -0.07, 0.03]):
+            robot.move_clear(np.array(target))
+            assert np.linalg.norm(robot.arm.tcp_pose()[0] - target) < 0.001
+            robot.move_clear(np.array([bx + dx, by + dy, z]))
+        assert not robot.arm.contacts_with_blocks()
+    finally:
+        robot.close()
 
 
 def test_a_pulled_side_block_is_held_on_its_line_clear_of_its_level_mate():
@@ -396,7 +415,7 @@ def _clean(records):
 @pytest.mark.long
 @pytest.mark.timeout(3600)
 def test_full_tower_loose_side_blocks_come_out_without_moving_the_others(survey):
-    """Measured: all 15 loose blocks out with the others within 2 mm (max 1.3 mm).
+    """Measured: all 15 loose blocks out with the others within 2 mm (max 1.1 mm).
 
     Sessions before the line-held pull measured 13 of 15: two dragged a loose block of the
     level above 5 mm along (Kimura et al. Fig. 7). The issue's 95 % bar is the test below."""
@@ -417,17 +436,18 @@ def test_full_tower_loose_side_blocks_come_out_in_95_percent_of_attempts(survey)
 def test_full_tower_peak_pull_force_is_mu_times_the_normal_load(survey):
     """The peak against mu (N_above + N_below) averaged over the sensor's window.
 
-    Measured: median |error| 7 %, 27 of 28 attempts within 30 %, every block loaded above
-    0.15 N within 28 %. The other one, L12S2, pulls 0.036 N against 0.028 N (+32 %): during
-    the pull's first 0.3 s the hand accelerates at 0.1 m/s^2, and the reading exceeds the
-    tower's friction on the block by 0.004 N (the block's own inertia and what the hand's
-    inertia compensation leaves). Before the pull held its line (Robot.move_line's
-    hold_line) and the sensor averaged over 33 ms (was 17 ms): 21 of 28, median 13 %; the
-    block pressed on its centre neighbour and the breakaway's transient added 0.01-0.02 N.
+    Measured: all 28 within 30 %, median |error| 11 %, the largest +28 % (L13S0, 0.041 N
+    against 0.032 N); every block loaded above 0.15 N within 26 %. The loosest blocks read
+    high while the hand accelerates: the reading exceeds the tower's friction on the block by
+    the block's own inertia and what the hand's inertia compensation leaves (0.004 N at
+    0.1 m/s^2, where L12S2 read +32 %; the pull now starts at 0.05 m/s^2). Before the pull
+    held its line (Robot.move_line's hold_line) and the sensor averaged over 33 ms (was
+    17 ms): 21 of 28, median 13 %; the block pressed on its centre neighbour and the
+    breakaway's transient added 0.01-0.02 N.
     """
     errors = np.array([r["peak_N"] / r["model_N"] - 1 for r in survey if r["model_N"] > 0])
-    assert np.median(np.abs(errors)) < 0.12
-    assert np.mean(np.abs(errors) < 0.3) >= 0.9
+    assert np.median(np.abs(errors)) < 0.15
+    assert np.all(np.abs(errors) < 0.3)
     loaded = [r for r in survey if r["model_N"] > 0.15]
     assert all(abs(r["peak_N"] / r["model_N"] - 1) < 0.3 for r in loaded)
 
@@ -437,11 +457,11 @@ def test_full_tower_tight_side_blocks_pull_with_the_models_force(survey):
     """Tight blocks pull with about the model's f_pull, far above any loose block's, and drag
     the blocks above along: the model's upper margin for them is zero (Kimura et al. eq. 5).
 
-    Measured: median 17 % off f_pull, 12 of 13 within 30 %; L14S0 pulls 0.17 N against
-    0.26 N (-36 %). The world splits a level's load between two supports its own way, not
+    Measured: median 11 % off f_pull, 12 of 13 within 30 %; L14S0 pulls 0.18 N against
+    0.26 N (-33 %). The world splits a level's load between two supports its own way, not
     the model's equal stresses (indeterminate, up to 38 % off: issue 5's notes); against the
-    world's own mu N every tight block is within 20 %. The lightest tight block (L15S2,
-    0.136 N) pulls 4.6 times the largest loose block's f_pull (0.030 N). A tight pull stops
+    world's own mu N every tight block is within 14 %. The lightest tight block (L15S2,
+    0.137 N) pulls 4.6 times the largest loose block's f_pull (0.030 N). A tight pull stops
     when the tower moves 5 mm, before it slides, so its peak varies between sessions with the
     arm's control (median 7 % before the line-held pull).
     """
@@ -452,7 +472,7 @@ def test_full_tower_tight_side_blocks_pull_with_the_models_force(survey):
     for r in tight:
         assert r["peak_N"] > 4 * max(x["f_pull_N"] for x in loose)
         errors.append(abs(r["peak_N"] / r["f_pull_N"] - 1))
-    assert np.median(errors) < 0.2
+    assert np.median(errors) < 0.15
     assert np.mean(np.array(errors) < 0.3) >= 0.8
     assert max(errors) < 0.45
 
