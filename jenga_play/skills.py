@@ -80,6 +80,8 @@ __all__ = [
 # Share of the hand's measured offset from a held line added to the targets each tick
 # (Robot.move_line's hold_line): an integral outer loop, well inside the servos' bandwidth.
 _LINE_GAIN = 0.2
+# The most that correction may move the targets off the line (m): it saturates in about
+# half of a loose pull, and a centre block held against its mates must not be pushed harder.
 _LINE_MAX_M = 150e-6
 _STATUS = {"extracted": "done", "placed": "done", "aborted": "aborted", "failed": "failed"}
 
@@ -105,11 +107,12 @@ class SkillConfig:
     pull_speed_mps : float
         Pull speed (physics-notes.md measured pulls at 3 cm/s).
     pull_accel_mps2 : float
-        Acceleration to and from the pull speed. While the hand accelerates, the wrist reads
-        more than the tower's friction on the block (its inertia, and what the hand's inertia
-        compensation leaves): at 0.1 m/s^2 the loosest block of the survey (L12S2 of an
-        18-level tower, 0.028 N) read +32 %, at 0.05 m/s^2 +26 %. Before the pull held its
-        line, slower starts read higher (a block creeping on its level-mate: +48 %).
+        Acceleration to and from the pull speed (and the centre push's). While the hand
+        accelerates, the wrist reads more than the tower's friction on the block (its
+        inertia, and what the hand's inertia compensation leaves): at 0.1 m/s^2 the loosest
+        block of the survey (L12S2 of an 18-level tower, 0.028 N) read +32 %, at 0.05 m/s^2
+        +26 %. Before the pull held its line, slower starts read higher (a block creeping on
+        its level-mate: +48 %).
     push_speed_mps : float
         Nail push speed (centre blocks).
     standoff_m : float
@@ -515,14 +518,19 @@ class Robot:
         before the arm moves; then every tick's joint targets and feed-forward speeds go to the
         servos. ``monitor`` runs after every tick.
 
-        With ``hold_line`` the TCP is held on the line sideways (horizontally across it):
-        each tick the measured TCP's offset from the line (forward kinematics of the joints)
-        is integrated into the next targets, as a Cartesian outer loop on the servos, up to
-        0.15 mm. Without it the servos leave the hand 30-60 um beside a pull's line, and
-        pybullet's two friction directions push a sliding block sideways with up to mu N: a
-        side block pressed on its level-mate (dispersion leaves 0-0.1 mm between them) and
-        that contact's friction added to the pull. The bound keeps a block held against a
-        neighbour from being pushed harder (a centre block, unbounded: 0.31 N, not 0.05 N).
+        With ``hold_line`` the TCP is held on the line sideways (horizontally across it; a
+        vertical line is not held): each tick the measured TCP's offset from the line (forward
+        kinematics of the joints) is integrated into the next targets, as a Cartesian outer
+        loop on the servos, up to ``_LINE_MAX_M`` (0.15 mm). Without it the servos leave the
+        hand 30-60 um beside a pull's line, and pybullet's two friction directions push a
+        sliding block sideways with up to mu N: a side block pressed on its level-mate
+        (dispersion leaves 0-0.1 mm between them) and that contact's friction added to the
+        pull. The bound keeps a block held against a neighbour from being pushed harder (a
+        centre block, unbounded: 0.31 N, not 0.05 N); a loose pull reaches it (L13S0 of seed
+        139: in 354 of 781 ticks, the hand then 30-49 um off the line, clear of its mate). A
+        corrected target the arm cannot reach (the line's edge of reach) falls back to the
+        line's own. The correction stays in the targets after the move (:meth:`tcp`): the
+        next move starts where this one was held, not 0.15 mm beside it.
         """
         cfg, arm = self.config, self.arm
         start = self.tcp()
@@ -535,38 +543,43 @@ class Robot:
             length, speed_mps, cfg.free_accel_mps2 if accel_mps2 is None else accel_mps2
         )
         frac = s / length if length > 1e-12 else np.ones_like(s)
+        attitudes = a0 + np.outer(frac, a1 - a0)
         path = [
             kinematics.inverse(start + unit * si, arm.config, approach_rad=a[0], roll_rad=a[1])
-            for si, a in zip(s, a0 + np.outer(frac, a1 - a0), strict=True)
+            for si, a in zip(s, attitudes, strict=True)
         ]
         prev = kinematics.inverse(start, arm.config, approach_rad=a0[0], roll_rad=a0[1])
         offset = np.zeros(3)
         # The line held is the one through where the hand really is now: the servos leave it
         # off its target at rest too, and whatever it holds sits where it really is.
         origin = arm.tcp_pose()[0] if hold_line else start
+        across = np.array([-unit[1], unit[0], 0.0])
+        across /= max(float(np.linalg.norm(across)), 1e-12)
         try:
-            for si, q, a in zip(s, path, a0 + np.outer(frac, a1 - a0), strict=True):
+            for si, q_line, a in zip(s, path, attitudes, strict=True):
+                q = q_line
                 if hold_line:
                     here = arm.tcp_pose()[0]
-                    across = np.array([-unit[1], unit[0], 0.0])
-                    across /= max(float(np.linalg.norm(across)), 1e-12)
                     offset += _LINE_GAIN * ((origin - here) @ across) * across
                     # Bounded: a hand held off the line by what it holds (a block pressed on
                     # a neighbour) must not wind up and push harder.
                     size = float(np.linalg.norm(offset))
                     if size > _LINE_MAX_M:
                         offset *= _LINE_MAX_M / size
-                    q = kinematics.inverse(
-                        start + unit * si + offset, arm.config, approach_rad=a[0], roll_rad=a[1]
-                    )
+                    with contextlib.suppress(kinematics.UnreachableError):
+                        q = kinematics.inverse(
+                            start + unit * si + offset,
+                            arm.config,
+                            approach_rad=a[0],
+                            roll_rad=a[1],
+                        )
                 arm.command(q, (q - prev) / cfg.tick_s)
                 prev = q
                 self._tick(monitor)
         finally:
             # Wherever the move stopped, the servos hold the last target.
             arm.command(prev)
-            # Where the line was commanded to be (less the correction that held it there).
-            self._target = kinematics.forward(prev, arm.config)[0] - offset
+            self._target = kinematics.forward(prev, arm.config)[0]
             self._attitude = (float(prev[1] + prev[2] + prev[3]), float(prev[4]))
 
     def _reach_m(self, holding: str | None) -> float:
@@ -609,8 +622,8 @@ class Robot:
         """Move to ``target_m`` without sweeping through the tower.
 
         Back straight out along the approach until clear, then straight lines through the clear
-        region (round by a point farther out if the direct line would pass too close) to the
-        target, which must itself be clear.
+        region to the target, which must itself be clear: direct, or round by the points
+        :meth:`_round_by` chooses if the direct line would pass too close.
         """
         cfg = self.config
         reach = self._reach_m(holding)
@@ -637,11 +650,15 @@ class Robot:
         """The points a free move goes by when the straight line would pass too close.
 
         A corner of the rectangle the two points span, at the higher of the two heights (the
-        one at the target's x first), else the home point at that height and a corner from
-        there. The arm folds short of its base: from the parking pose beside the tower
-        (PerceptionConfig.aside_offset_m), the corner at the target's x needed the elbow past
-        its limit for every target that needs a corner at all (48 of 48 on a grid), and the
-        route by the home point reaches all of them.
+        one at the target's x first), else the home point at that height (straight on from
+        there, or by a corner from there). Each leg must be clear of the tower and reachable
+        with the hand level (:meth:`_free_line`; a leg's own attitude blends from the
+        current one, which :meth:`move_line` checks before it moves).
+
+        The arm folds short of its base: from the parking pose beside the tower
+        (PerceptionConfig.aside_offset_m), the leg to the corner at the target's x needed the
+        elbow past its limit for every target that needs a detour at all (48 of 48 on a
+        grid), and the route by the home point reaches all of them.
         """
         z = max(start[2], target[2])
 

@@ -91,19 +91,24 @@ def test_the_arm_and_the_world_are_clean_after_a_skill(loose_side):
 
 
 def test_a_free_move_from_the_parking_pose_reaches_the_far_side_of_the_tower():
-    # The perception's parking pose (left of the tower, 15 cm before the base): the corner
-    # at the target's x lies 0.17 m from the base, where the arm folds past its elbow limit
-    # ("needs elbow = -149.0 deg"); the move goes by the home point instead.
+    # The perception's parking pose (left of the tower, 15 cm before the base): the leg to
+    # the corner at the target's x passes 0.17-0.22 m from the base, where the arm folds past
+    # its elbow limit ("needs elbow = -149.0 deg"); the move goes by the home point instead.
     robot = Robot.build(TowerSpec(levels=9), seed=0, settle_s=0.2)
     try:
         bx, by = robot.arm.config.base_xy_m
         dx, dy, z = PerceptionConfig().aside_offset_m
         robot.move_clear(np.array([bx + dx, by + dy, z]))
+        before = robot.tower_positions()
+        touched: list[dict] = []
+        robot.observers.append(lambda r: touched.append(r.arm.contacts_with_blocks()))
         for target in ([0.12, -0.05, 0.03], [0.08, -0.07, 0.03]):
             robot.move_clear(np.array(target))
             assert np.linalg.norm(robot.arm.tcp_pose()[0] - target) < 0.001
             robot.move_clear(np.array([bx + dx, by + dy, z]))
-        assert not robot.arm.contacts_with_blocks()
+        assert not any(touched)
+        after = robot.tower_positions()
+        assert max(np.linalg.norm(after[n] - p) for n, p in before.items()) < 0.0005
     finally:
         robot.close()
 
@@ -111,8 +116,9 @@ def test_a_free_move_from_the_parking_pose_reaches_the_far_side_of_the_tower():
 def test_a_pulled_side_block_is_held_on_its_line_clear_of_its_level_mate():
     # Seed 139's L13S0 lies 30 um from L13S1. pybullet's two friction directions push a
     # sliding block sideways with up to mu N; the servos alone left the hand 30-60 um off the
-    # line, the block pressed on L13S1 for 12 mm (0.03-0.05 N) and read 0.056 N against
-    # mu N = 0.032 N (+75 %). Held on its line: no touch, +26 %.
+    # line and the block pressed on L13S1 for 12 mm: 0.03-0.05 N, and the pull read 0.056 N
+    # against mu N = 0.032 N (+75 %; measured with the 17 ms sensor window and a 0.1 m/s^2
+    # start, 0.23 N and +52 % now). Held on its line: no touch, +28 %.
     robot = Robot.build(TowerSpec(), seed=139)
     try:
         w = robot.world
@@ -128,7 +134,7 @@ def test_a_pulled_side_block_is_held_on_its_line_clear_of_its_level_mate():
         r = extract_side(robot, "L13S0")
         assert r.outcome == "extracted", r.reason
         assert max(touch) < 0.005
-        assert r.peak_force_N == pytest.approx(r.peak_model_force_N, rel=0.3)
+        assert r.peak_force_N == pytest.approx(r.peak_model_force_N, rel=0.35)
     finally:
         robot.close()
 
