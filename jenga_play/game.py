@@ -375,31 +375,34 @@ class Game:
             return f"wall-time limit ({c.max_wall_s:.0f} s) reached"
         return None
 
-    def _judge(self, result_collapsed: bool, own: str | None = None) -> tuple[bool, str]:
-        """Watch the tower and say whether it has collapsed.
+    def _judge(self, result_collapsed: bool, own: str | None = None) -> tuple[bool, str, bool]:
+        """Watch the tower and say whether it has collapsed, why, and whether ``own`` fell.
 
         ``own`` is the block the attempt moved: left in the tower, it is not judged (Jenga's
         rules do not count the block a player is moving). If it has left its level and the
-        tower stands, it is taken away: it is gone from the tower.
+        tower stands, it is taken away (it is gone from the tower) and the third value is True.
         """
         w = self.robot.world
         if result_collapsed:
-            return True, "the tower fell during the attempt"
+            return True, "the tower fell during the attempt", False
         exclude = (own,) if own is not None and own in w.present else ()
         verdict = w.watch(self.config.judge_s, exclude=exclude)
         if verdict.collapsed:
-            return True, (
+            return (
+                True,
                 f"the tower fell after the attempt ({verdict.worst_block} moved "
-                f"{verdict.max_drift_m * 1000:.1f} mm)"
+                f"{verdict.max_drift_m * 1000:.1f} mm)",
+                False,
             )
         fallen = fallen_blocks(self.robot)
         others = [n for n in fallen if n not in exclude]
         if others:
-            return True, f"blocks left their levels: {', '.join(others[:4])}"
-        if own in fallen:
+            return True, f"blocks left their levels: {', '.join(others[:4])}", False
+        own_fell = bool(exclude) and own in fallen
+        if own_fell:
             w.remove_block(own)
         w.set_reference()
-        return False, ""
+        return False, "", own_fell
 
     def _record(self, rec: dict) -> None:
         rec.setdefault("trial", self.seed)
@@ -496,9 +499,8 @@ class Game:
         reason = watch.reason if outcome == "aborted_motion" else result.reason
         if choice.name in w.present:
             w.reference[choice.name] = w.block_pose(choice.name)
-        left_in = choice.name in w.present
-        collapsed, why = self._judge(result.collapsed, own=choice.name)
-        if left_in and choice.name not in w.present:
+        collapsed, why, own_fell = self._judge(result.collapsed, own=choice.name)
+        if own_fell:
             # The block the robot was moving fell out of the tower and the tower stands:
             # by Jenga's rules that is not a fall. The block is gone from the tower, not
             # extracted (measured: two of two `combined` games ended this way).
@@ -567,9 +569,8 @@ class Game:
         }
         # A block that did not come to lie in its slot keeps its old name; it is the block
         # being moved, which Jenga's rules do not judge.
-        left_in = name in robot.world.present
-        collapsed, why = self._judge(res.collapsed, own=name)
-        if left_in and name not in robot.world.present:
+        collapsed, why, own_fell = self._judge(res.collapsed, own=name)
+        if own_fell:
             why = "it fell off the top, which stands"
         if res.outcome != "placed" and not collapsed:
             why = f"placing failed: {res.reason}" + (f"; {why}" if why else "")
@@ -637,7 +638,7 @@ class Game:
             r.loser = "opponent"
             return "the opponent has no move left"
         r.opponent_moves += 1
-        collapsed, why = self._judge(move.collapsed)
+        collapsed, why, _ = self._judge(move.collapsed)
         rec = {
             "attempt": r.attempts + r.opponent_moves,
             "mover": "opponent",
