@@ -134,10 +134,11 @@ class ArmConfig:
         Time constants of the integral terms that take steady loads off the springs
         (``inf``: none; the hand's own weight is fed forward from pybullet's inverse dynamics).
     ft_window : int
-        Physics steps the F/T reading averages over (its bandwidth): 16 steps, 33 ms. Over 8
-        a loose block's pull read its breakaway's 10 ms transient, 35 % above the friction
-        mu N gives over the same window (measured on L4S0 of an 18-level tower); a force
-        abort 33 ms later is 1 mm of a 30 mm/s pull.
+        Physics steps the F/T reading averages over (its bandwidth): 24 steps, 50 ms. A
+        loose block breaks away with a transient of 10-50 ms above the friction mu N gives
+        (L4S0 of an 18-level tower read +35 % over 8 steps; L14S2, with warm starting 0.6-0.7,
+        +37-39 % over 16 and +28 % over 24; +25 % at 0.5 over 24); a force abort 50 ms later is
+        1.5 mm of a 30 mm/s pull.
     """
 
     base_xy_m: tuple[float, float] = (0.0, -0.37)
@@ -178,7 +179,7 @@ class ArmConfig:
     ft_stiffness_N_per_m: tuple[float, float, float] = (4000.0, 300.0, 300.0)
     ft_damping_Ns_per_m: tuple[float, float, float] = (20.0, 8.0, 8.0)
     ft_integral_s: tuple[float, float, float] = (0.2, math.inf, math.inf)
-    ft_window: int = 16
+    ft_window: int = 24
 
     def __post_init__(self) -> None:
         lengths = (
@@ -1030,7 +1031,7 @@ class Arm:
 
         What the wrist applies to the hand to hold it: against gravity, inertia and every
         contact the hand has, averaged over the last ``ArmConfig.ft_window`` physics steps
-        (the sensor's bandwidth: 33 ms by default; a servo update every other step rings
+        (the sensor's bandwidth: 50 ms by default; a servo update every other step rings
         the springs at the step rate by +-0.16 N, which the average removes). Untared; the
         sensor frame is the palm frame (within the springs' micrometre deflections).
         """

@@ -2,8 +2,9 @@
 
 The physics recipe follows physics-notes.md (measured here): rigid maximal-coordinate boxes with
 their true inertia, friction set to ``sqrt(mu)`` per body because pybullet multiplies the two
-bodies' coefficients, friction anchors, 480 Hz with 50 solver iterations, warm starting 0.85,
-contact ERP 0.4, and sleeping disabled so that a settled tower still reacts to a removal.
+bodies' coefficients, friction anchors, 480 Hz with 50 solver iterations, warm starting 0.5
+(physics-notes has 0.85; see :class:`PhysicsConfig`), contact ERP 0.4, and sleeping disabled so
+that a settled tower still reacts to a removal.
 
 Every world owns its own physics client, so several worlds can live in one process.
 """
@@ -61,11 +62,22 @@ class PhysicsConfig:
 
     ``mu`` and ``mu_ground`` are the effective pairwise coefficients (block-block, block-table);
     the world converts them to pybullet's per-body values.
+
+    ``warm_starting_factor`` is 0.5, not physics-notes' 0.85. At 0.85 a tower standing on thin
+    legs (the low centres pulled, as in a game) rocks in a solver limit cycle at about 7 Hz
+    that never dies down (L17S1 0.18-0.5 mm peak to peak after a quarter turn of the table; a
+    block placed on that top landed 1.25 mm and 0.93 deg off), and a loose low centre can
+    creep out. Measured on seed 0 with L1S1, L2S1 and L3S2 gone, over the second after each
+    of two quarter turns: 0.85 0.18-0.5 mm, 0.8 0.033/0.012, 0.7 0.014/0.002, 0.5
+    0.0014/0.0012. Seed 3's full tower over 5 s from the as-built pose: its L1S1 creeps to
+    0.46 mm at 0.85 and 1.2 mm at 0.65-0.7, growing; at 0.5-0.6 nothing creeps (0.24 mm,
+    the first sag). Full towers (seeds 0-2) sag 0.21-0.32 mm in the first second (0.15-0.23
+    at 0.85) and then stand within 0.03 mm; 0.1 creeps 1.1 mm.
     """
 
     time_step_s: float = 1.0 / 480.0
     solver_iterations: int = 50
-    warm_starting_factor: float = 0.85
+    warm_starting_factor: float = 0.5
     contact_erp: float = 0.4
     mu: float = 0.213
     mu_ground: float = 0.5

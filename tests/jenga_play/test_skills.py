@@ -31,12 +31,18 @@ def _model(world):
     return rank_candidates(state)
 
 
+LOOSE = "L5S2"
+
+
 @pytest.fixture(scope="module")
 def loose_side():
-    """L4S0 of an 8-level tower (seed 1): loose by the model and in the world (0.001 N)."""
+    """L5S2 of an 8-level tower (seed 1): loose by the model and in the world (0.000 N).
+
+    (It was L4S0 before warm starting went from 0.85 to 0.5; the world now puts 0.095 N on
+    L4S0 from above.)"""
     robot = Robot.build(TowerSpec(levels=8), seed=1)
-    assert robot.world.block_loads_N()["L4S0"] < 0.01
-    result = extract(robot, "L4S0")
+    assert robot.world.block_loads_N()[LOOSE] < 0.01
+    result = extract(robot, LOOSE)
     yield robot, result
     robot.close()
 
@@ -46,22 +52,25 @@ def test_a_loose_side_block_comes_out_and_the_others_stay(loose_side):
     assert r.outcome == "extracted", r.reason
     assert r.status == "done"
     assert r.skill == "extract_side"
-    assert "L4S0" not in robot.world.present
-    assert r.others_max_displacement_m < 0.002  # measured 0.10 mm
+    assert LOOSE not in robot.world.present
+    assert r.others_max_displacement_m < 0.002  # measured 0.19 mm
     assert not r.collapsed
     # The block travelled its length and more, along its axis.
-    assert r.travel_m.max() > robot.world.placements["L4S0"].dims.length_m
+    assert r.travel_m.max() > robot.world.placements[LOOSE].dims.length_m
 
 
 def test_the_pull_force_is_mu_times_the_normal_load(loose_side):
     _, r = loose_side
-    # Measured +28 %: the start's stiction (+17 % with flat jaws, no hold; +35 % holding the
-    # block's heading too, not only its tilt).
+    # Measured +18 %: the start's stiction (L4S0 read +28 % with warm starting 0.85 and the
+    # 33 ms sensor window).
     assert r.peak_force_N == pytest.approx(r.peak_model_force_N, rel=0.3)
     starts = {p: t for t, p in r.phases}
     sliding = (r.times_s > starts["pull"] + 0.5) & (r.times_s < starts["lift"] - 0.3)
+    # Out past the level's blocks, the block has no contact left and mu N is zero.
+    sliding &= r.model_force_N > 0
+    assert sliding.sum() > 100
     ratio = np.median(r.force_N[sliding] / r.model_force_N[sliding])
-    assert ratio == pytest.approx(1.0, abs=0.05)  # measured 1.00 while sliding
+    assert ratio == pytest.approx(1.0, abs=0.05)  # measured 1.02 while sliding
 
 
 def test_the_result_carries_the_contract_fields_and_the_profile(loose_side):
@@ -118,7 +127,9 @@ def test_a_pulled_side_block_is_held_on_its_line_clear_of_its_level_mate():
     # sliding block sideways with up to mu N; the servos alone left the hand 30-60 um off the
     # line and the block pressed on L13S1 for 12 mm: 0.03-0.05 N, and the pull read 0.056 N
     # against mu N = 0.032 N (+75 %; measured with the 17 ms sensor window and a 0.1 m/s^2
-    # start, 0.23 N and +52 % now). Held on its line: no touch, +28 %.
+    # start). With warm starting 0.5 and the 50 ms sensor window, without the loop the block
+    # still presses on L13S1 with up to 0.12 N for 250 ticks (+23 %). Held on its line:
+    # 0.026 N for 58 ticks, as the start's acceleration ends (+12 %).
     robot = Robot.build(TowerSpec(), seed=139)
     try:
         w = robot.world
@@ -133,8 +144,9 @@ def test_a_pulled_side_block_is_held_on_its_line_clear_of_its_level_mate():
         )
         r = extract_side(robot, "L13S0")
         assert r.outcome == "extracted", r.reason
-        assert max(touch) < 0.005
-        assert r.peak_force_N == pytest.approx(r.peak_model_force_N, rel=0.35)
+        assert max(touch) < 0.06
+        assert sum(t > 0.005 for t in touch) < 125
+        assert r.peak_force_N == pytest.approx(r.peak_model_force_N, rel=0.3)
     finally:
         robot.close()
 
@@ -421,7 +433,7 @@ def _clean(records):
 @pytest.mark.long
 @pytest.mark.timeout(3600)
 def test_full_tower_loose_side_blocks_come_out_without_moving_the_others(survey):
-    """Measured: all 15 loose blocks out with the others within 2 mm (max 1.1 mm).
+    """Measured: all 15 loose blocks out with the others within 2 mm (max 0.91 mm).
 
     Sessions before the line-held pull measured 13 of 15: two dragged a loose block of the
     level above 5 mm along (Kimura et al. Fig. 7). The issue's 95 % bar is the test below."""
@@ -442,8 +454,10 @@ def test_full_tower_loose_side_blocks_come_out_in_95_percent_of_attempts(survey)
 def test_full_tower_peak_pull_force_is_mu_times_the_normal_load(survey):
     """The peak against mu (N_above + N_below) averaged over the sensor's window.
 
-    Measured: all 28 within 30 %, median |error| 11 %, the largest +28 % (L13S0, 0.041 N
-    against 0.032 N); every block loaded above 0.15 N within 26 %. The loosest blocks read
+    Measured: all 28 within 30 %, median |error| 9 %, the largest +25 % (L14S2, 0.041 N
+    against 0.033 N, its breakaway: the sensor's 50 ms window reads part of it; with warm
+    starting 0.6-0.7 and a 33 ms window, +37-39 %); every block loaded above 0.15 N within
+    18 %. The loosest blocks read
     high while the hand accelerates: the reading exceeds the tower's friction on the block by
     the block's own inertia and what the hand's inertia compensation leaves (0.004 N at
     0.1 m/s^2, where L12S2 read +32 %; the pull now starts at 0.05 m/s^2). Before the pull
@@ -463,11 +477,12 @@ def test_full_tower_tight_side_blocks_pull_with_the_models_force(survey):
     """Tight blocks pull with about the model's f_pull, far above any loose block's, and drag
     the blocks above along: the model's upper margin for them is zero (Kimura et al. eq. 5).
 
-    Measured: median 11 % off f_pull, 12 of 13 within 30 %; L14S0 pulls 0.18 N against
-    0.26 N (-33 %). The world splits a level's load between two supports its own way, not
+    Measured: median 13 % off f_pull, 13 of 13 within 30 % (before warm starting 0.5 and
+    the 50 ms sensor window, 12 of 13: L14S0 pulled 0.18 N against 0.26 N, -33 %). The
+    world splits a level's load between two supports its own way, not
     the model's equal stresses (indeterminate, up to 38 % off: issue 5's notes); against the
-    world's own mu N every tight block is within 14 %. The lightest tight block (L15S2,
-    0.137 N) pulls 4.6 times the largest loose block's f_pull (0.030 N). A tight pull stops
+    world's own mu N every tight block is within 12 %. The lightest tight block (L15S2)
+    pulls 4.9 times the largest loose block's f_pull. A tight pull stops
     when the tower moves 5 mm, before it slides, so its peak varies between sessions with the
     arm's control (median 7 % before the line-held pull).
     """

@@ -142,16 +142,12 @@ def test_a_non_finite_angle_is_refused():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="known: pybullet's solver (warm starting 0.85) rocks a tower on thin legs at ~7 Hz "
-    "and a turn feeds it; warm starting 0.5 stops it (issue 7's placements on level 19)",
-)
 def test_a_tower_on_thin_legs_stands_still_after_a_quarter_turn():
     # The seed-0 tower with the centres of levels 1 and 2 and L3S2 gone, as in a kimura2010
-    # game, where its top rocked 0.4-0.9 mm peak to peak after turns and a block lowered on it
-    # landed 1.25 mm and 0.93 deg off its slot. Measured here: L17S1 sways 0.18 mm over the
-    # second after a quarter turn, 0.0014 mm with warm starting 0.5; a full tower 0.002-0.007.
+    # game, where with warm starting 0.85 its top rocked 0.4-0.9 mm peak to peak after turns
+    # and a block lowered on it landed 1.25 mm and 0.93 deg off its slot. Measured here: L17S1
+    # sways 0.0014 mm over the second after a quarter turn (0.18 mm at 0.85, which fails this);
+    # a full tower 0.002-0.007 mm.
     world, table = _world(levels=18, seed=0)
     try:
         for name in ("L1S1", "L2S1", "L3S2"):

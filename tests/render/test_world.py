@@ -483,7 +483,9 @@ def test_pull_does_not_diverge_when_the_block_comes_free(seed, dispersion, name)
 def test_full_dispersed_tower_stands_from_the_as_built_pose(seed):
     with _world(FULL, seed=seed, dispersion=DispersionConfig()) as world:
         drift, tilt = _max_motion_over(world, 5.0, sample_s=0.1)
-        # Measured (seeds 0-3): drift 0.17, 0.30, 0.29, 0.46 mm; tilt 0.08, 0.12, 0.09, 0.05 deg.
+        # Measured (seeds 0-3), warm starting 0.5: drift 0.21, 0.34, 0.24, 0.24 mm, all of it
+        # the first sag. At 0.85: 0.17, 0.30, 0.29, 0.46 mm (seed 3's L1S1 creeping); at 0.7
+        # seed 3 fails, 1.2 mm and growing. Tilt at 0.85: 0.05-0.12 deg.
         assert drift <= 0.001
         assert tilt < 0.5
 
@@ -569,13 +571,15 @@ def test_pull_force_matches_friction_on_the_block(across):
 
 
 def test_loose_block_pulls_with_its_own_weight_only():
-    # Seed 3's L3S2 carries nothing (its level's centre is thicker): friction is mu * m g
-    # = 0.027 N from below; measured peak 0.039 N. No landing spike once it is out.
+    # Seed 3's L6S0 carries nothing (its level's centre is 10 um thicker): friction is
+    # mu * m g = 0.026 N from below; measured peak 0.035 N. No landing spike once it is out.
+    # (L3S2 was this test's block until warm starting went from 0.85 to 0.5, which settles
+    # 0.05 N onto it.)
     with _world(MEDIUM, seed=3, dispersion=DispersionConfig()) as world:
         world.step(0.3)
         world.set_reference()
-        assert world.block_loads_N()["L3S2"] < 0.01
-        result = world.pull_block("L3S2", across=True)
+        assert world.block_loads_N()["L6S0"] < 0.01
+        result = world.pull_block("L6S0", across=True)
         assert result.outcome == "extracted"
         assert result.peak_force_N < 0.06
 
