@@ -159,8 +159,8 @@ class SkillConfig:
     """
 
     tick_s: float = 1.0 / 240.0
-    free_speed_mps: float = 0.15
-    free_accel_mps2: float = 0.6
+    free_speed_mps: float = 0.3
+    free_accel_mps2: float = 1.2
     near_speed_mps: float = 0.03
     pull_speed_mps: float = 0.03
     pull_accel_mps2: float = 0.05

@@ -331,8 +331,14 @@ class Kimura2010(Strategy):
         self.scale = self.threshold_scale
 
     def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
-        """The model's ranking, with the current force threshold."""
-        floor = self.floor_factor * view.loose_force_N
+        """The model's ranking, with the current force threshold.
+
+        A raise lifts the whole threshold, the floor too: a block the model calls loose but
+        the world loads a little (measured in kimura2010 games: pulls of 0.068-0.094 N against
+        the 0.067 N floor, retried after every success) gets its chance in a later round.
+        """
+        raised = self.scale / self.threshold_scale
+        floor = self.floor_factor * view.loose_force_N * raised
         return [
             Choice(
                 m,

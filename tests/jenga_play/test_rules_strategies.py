@@ -132,6 +132,23 @@ def test_kimura_ranks_by_margin_and_raises_the_threshold_when_all_fail():
     assert s.scale == pytest.approx(s.threshold_scale)
 
 
+def test_kimura_raises_the_floor_of_the_blocks_it_calls_loose_too():
+    # In games the world loads some blocks the model calls loose a little (0.07-0.09 N against
+    # the 0.067 N floor): a raise must give them their chance, as it does the loaded ones.
+    s = Kimura2010()
+    view = _view(12)
+    floor = s.floor_factor * view.loose_force_N
+    loose = [c for c in s.choices(view, np.random.default_rng(0)) if c.max_force_N == floor]
+    assert loose
+    assert s.next_round()
+    after = {c.name: c.max_force_N for c in s.choices(view, np.random.default_rng(0))}
+    assert after[loose[0].name] == pytest.approx(floor * s.raise_factor)
+    while s.next_round():
+        pass
+    after = {c.name: c.max_force_N for c in s.choices(view, np.random.default_rng(0))}
+    assert after[loose[0].name] == pytest.approx(floor * s.max_scale / s.threshold_scale)
+
+
 def test_combined_carries_what_a_probe_felt_to_the_level_mates():
     s = Combined()
     view = _view(12)
