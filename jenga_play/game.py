@@ -211,6 +211,23 @@ def _majority(*grids: list[list[int]]) -> list[list[int]]:
     return _grid(out)
 
 
+def _holes_stay(occ: list[list[int]], memory: list[list[int]]) -> list[list[int]]:
+    """``occ`` with the holes ``memory`` knows below its top level kept empty.
+
+    By Jenga's rules blocks are only ever put on the top, so a slot below the top level that
+    was empty stays empty whoever moves: a look that sees a block there misread the hole.
+    (Measured in kimura2010 games: holes read as blocks twice in a row became phantom blocks
+    the model leaned on, and the robot reached for them again and again.)
+    """
+    top = max((lv for lv, row in enumerate(memory) if any(row)), default=-1)
+    out = [list(r) for r in occ]
+    for lv in range(min(top, len(out))):
+        for s in range(3):
+            if not memory[lv][s]:
+                out[lv][s] = 0
+    return out
+
+
 def _cell_errors(occ: list[list[int]], truth: list[list[int]]) -> int:
     levels = max(len(occ), len(truth))
     return sum(
@@ -348,6 +365,8 @@ class Game:
             return self.occupancy
         occ = [list(map(int, row)) for row in first.occupancy]
         self.result.perception_raw_cell_errors += int(first.cell_errors)
+        if self.expected is not None:
+            occ = _holes_stay(occ, self.expected)
         if self.expected is not None and _grid(occ) != _grid(self.expected):
             self.result.perception_conflicts += 1
             if self.config.belief == "memory":
@@ -356,7 +375,8 @@ class Game:
                 second = self._look()
                 self.result.perception_raw_cell_errors += int(second.cell_errors)
                 self.result.perception_second_looks += 1
-                occ = _majority(occ, [list(map(int, r)) for r in second.occupancy], self.expected)
+                again = _holes_stay([list(map(int, r)) for r in second.occupancy], self.expected)
+                occ = _majority(occ, again, self.expected)
         self.result.perception_cell_errors += _cell_errors(occ, truth)
         self.occupancy = occ
         self.expected = [list(r) for r in occ]
@@ -486,6 +506,11 @@ class Game:
                 sim_s=round(w.time_s - sim0, 3),
             )
             r.failed += 1
+            if choice.name not in w.present:
+                # The jaws closed on nothing: the robot now knows the slot is empty (before,
+                # it kept the phantom block and reached for it again every turn).
+                self._placed_at = None
+                self._own_move(choice.name)
             self.strategy.record(choice, "failed", movement_mm=None, peak_force_N=0.0)
             self._record(rec)
             return "failed", False

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from jenga_play.feasibility import FeasibilityPlanner
-from jenga_play.game import GameConfig, fallen_blocks, play
+from jenga_play.game import Game, GameConfig, _holes_stay, build_robot, fallen_blocks, play
 from jenga_play.opponents import place_exactly
 from jenga_play.skills import Robot
-from jenga_play.strategies import Choice, Strategy
+from jenga_play.strategies import Choice, Strategy, View
 from jenga_play.trials import protocol_config, run_trials
 from jenga_vision.errors import JengaError
 from jenga_vision.tower import TowerSpec, full_occupancy
@@ -96,6 +96,37 @@ def test_a_block_that_falls_off_while_being_placed_is_not_the_tower_falling(monk
     assert "fell off the top, which stands" in records[0]["reason"]
     assert not result.collapsed and result.extracted == 1 and result.placed == 0
     assert result.final_levels == 6
+
+
+def test_holes_below_the_top_stay_holes_whatever_a_look_says():
+    memory = [[1, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 0]]
+    look = [[1, 1, 1], [1, 1, 1], [1, 0, 1], [1, 1, 0]]
+    # A look can see a block gone (an opponent's move) and blocks put on the top level, never
+    # a block in a hole below the top.
+    assert _holes_stay(look, memory) == [[1, 0, 1], [0, 1, 1], [1, 0, 1], [1, 1, 0]]
+    assert _holes_stay(look, [[0, 0, 0]] * 4) == look  # no top known: nothing is kept
+
+
+def test_a_block_the_hand_finds_missing_becomes_a_hole_in_the_robots_belief():
+    # The robot believes in a block that is not there (a hole its eyes misread): the skill
+    # finds nothing to grip, and the robot must not reach for it again.
+    config = GameConfig(levels=6, perception="truth", max_turns=1)
+    robot = build_robot(config, 1)
+    try:
+        game = Game(robot, _Scripted([]), config, seed=1)
+        game.perceive()
+        robot.world.remove_block("L2S0")
+        view = View(
+            tuple(tuple(r) for r in game.occupancy),
+            spec=robot.world.spec,
+            mu=robot.world.physics.mu,
+            lowest_level=config.lowest_level,
+        )
+        outcome, collapsed = game._attempt(Choice("L2S0", max_force_N=0.5), view)
+        assert outcome == "failed" and not collapsed
+        assert game.occupancy[2][0] == 0 and game.expected[2][0] == 0
+    finally:
+        robot.close()
 
 
 def test_fallen_blocks_sees_a_block_that_left_its_level():
