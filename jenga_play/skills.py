@@ -101,7 +101,11 @@ class SkillConfig:
     tick_s : float
         Control period: servo targets and sensor samples every tick.
     free_speed_mps, free_accel_mps2 : float
-        Straight-line moves clear of the tower.
+        Straight-line moves clear of the tower with empty jaws.
+    carry_speed_mps, carry_accel_mps2 : float
+        Free moves with a block in the jaws and the carry to the top (the free moves' pace
+        before they went to 0.3 m/s: carried at 0.15 m/s and 1.2 m/s^2, blocks landed
+        2.4-10 mm off their slots in 4 of 44 placements, against 1 of 26).
     near_speed_mps : float
         The last centimetres in to a block and out again.
     pull_speed_mps : float
@@ -161,6 +165,8 @@ class SkillConfig:
     tick_s: float = 1.0 / 240.0
     free_speed_mps: float = 0.3
     free_accel_mps2: float = 1.2
+    carry_speed_mps: float = 0.075
+    carry_accel_mps2: float = 0.6
     near_speed_mps: float = 0.03
     pull_speed_mps: float = 0.03
     pull_accel_mps2: float = 0.05
@@ -186,6 +192,8 @@ class SkillConfig:
             "tick_s",
             "free_speed_mps",
             "free_accel_mps2",
+            "carry_speed_mps",
+            "carry_accel_mps2",
             "near_speed_mps",
             "pull_speed_mps",
             "pull_accel_mps2",
@@ -641,10 +649,13 @@ class Robot:
             )
         half = max(self.arm.config.finger_height_m, self.world.spec.block_height_m) / 2.0
         above = min(out[2], target[2]) - half >= self.tower_top_z() + 0.005
+        carrying = holding is not None or self.held is not None
+        speed = cfg.carry_speed_mps if carrying else cfg.free_speed_mps
+        accel = cfg.carry_accel_mps2 if carrying else cfg.free_accel_mps2
         if not (above or _segment_distance_xy(out, target) >= cfg.keepout_radius_m + reach):
             for via in self._round_by(out, target, reach):
-                self.move_line(via, cfg.free_speed_mps, attitude=level, monitor=monitor)
-        self.move_line(target, cfg.free_speed_mps, attitude=level, monitor=monitor)
+                self.move_line(via, speed, attitude=level, accel_mps2=accel, monitor=monitor)
+        self.move_line(target, speed, attitude=level, accel_mps2=accel, monitor=monitor)
 
     def _round_by(self, start: np.ndarray, target: np.ndarray, reach: float) -> list[np.ndarray]:
         """The points a free move goes by when the straight line would pass too close.
@@ -1615,7 +1626,12 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
         here = robot.tcp()
         if here[2] < carry_z:
             robot.move_line([here[0], here[1], carry_z], cfg.near_speed_mps, monitor=rec)
-        robot.move_line([tcp_at[0], tcp_at[1], carry_z], cfg.free_speed_mps * 0.5, monitor=rec)
+        robot.move_line(
+            [tcp_at[0], tcp_at[1], carry_z],
+            cfg.carry_speed_mps,
+            accel_mps2=cfg.carry_accel_mps2,
+            monitor=rec,
+        )
         arm.set_finger_collisions(False, except_bodies=[body])
         rec.phase("lower")
         robot.hold_still(0.1, monitor=rec)
