@@ -40,7 +40,12 @@ from jenga_play.rules import place_slot
 from jenga_play.skills import Robot, SkillConfig, SkillError
 from jenga_play.strategies import Choice, Strategy, View, make_strategy
 from jenga_vision.errors import JengaError
-from jenga_vision.tower import DispersionConfig, TowerSpec, parse_block_name
+from jenga_vision.tower import (
+    DispersionConfig,
+    TowerSpec,
+    level_pattern_is_stable,
+    parse_block_name,
+)
 from render.frames import occupancy_of
 from render.turntable import rotate_z
 
@@ -168,6 +173,7 @@ class TrialResult:
     perception_second_looks: int = 0
     perception_conflicts: int = 0
     perception_failed_looks: int = 0
+    perception_restored_levels: int = 0
     notes: list = field(default_factory=list)
     strategy_state: dict = field(default_factory=dict)
 
@@ -226,6 +232,23 @@ def _holes_stay(occ: list[list[int]], memory: list[list[int]]) -> list[list[int]
             if not memory[lv][s]:
                 out[lv][s] = 0
     return out
+
+
+def _standing(occ: list[list[int]], memory: list[list[int]]) -> tuple[list[list[int]], int]:
+    """``occ`` with every level that could not carry the levels above it taken from memory.
+
+    The robot sees the tower standing, so a belief in which a level below the top has
+    neither its centre nor both sides misread that level; the memory's row stood. Returns
+    the belief and how many levels were restored.
+    """
+    top = max((lv for lv, row in enumerate(occ) if any(row)), default=-1)
+    out = [list(r) for r in occ]
+    restored = 0
+    for lv in range(min(top, len(memory))):
+        if not level_pattern_is_stable(out[lv]) and level_pattern_is_stable(memory[lv]):
+            out[lv] = list(memory[lv])
+            restored += 1
+    return out, restored
 
 
 def _cell_errors(occ: list[list[int]], truth: list[list[int]]) -> int:
@@ -377,6 +400,9 @@ class Game:
                 self.result.perception_second_looks += 1
                 again = _holes_stay([list(map(int, r)) for r in second.occupancy], self.expected)
                 occ = _majority(occ, again, self.expected)
+        if self.expected is not None:
+            occ, restored = _standing(occ, self.expected)
+            self.result.perception_restored_levels += restored
         self.result.perception_cell_errors += _cell_errors(occ, truth)
         self.occupancy = occ
         self.expected = [list(r) for r in occ]
@@ -592,11 +618,15 @@ class Game:
             "alignment": res.alignment,
             "wall_slot": None,
         }
-        # A block that did not come to lie in its slot keeps its old name; it is the block
-        # being moved, which Jenga's rules do not judge.
-        collapsed, why, own_fell = self._judge(res.collapsed, own=name)
+        # The block being moved, which Jenga's rules do not judge: under its slot's name
+        # where it came to lie there (misplaced or not), else under its old one. (Judged
+        # under the old name, a block misplaced 4 mm at L20S2 that then slid off ended a
+        # kimura2010 game as a collapse.)
+        own = f"L{level}S{slot}" if here else name
+        collapsed, why, own_fell = self._judge(res.collapsed, own=own)
         if own_fell:
             why = "it fell off the top, which stands"
+            self._placed_at = None  # it is gone, not on top
         if res.outcome != "placed" and not collapsed:
             why = f"placing failed: {res.reason}" + (f"; {why}" if why else "")
         return res.outcome == "placed", collapsed, why, details

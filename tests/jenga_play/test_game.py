@@ -11,7 +11,15 @@ import numpy as np
 import pytest
 
 from jenga_play.feasibility import FeasibilityPlanner
-from jenga_play.game import Game, GameConfig, _holes_stay, build_robot, fallen_blocks, play
+from jenga_play.game import (
+    Game,
+    GameConfig,
+    _holes_stay,
+    _standing,
+    build_robot,
+    fallen_blocks,
+    play,
+)
 from jenga_play.opponents import place_exactly
 from jenga_play.skills import Robot
 from jenga_play.strategies import Choice, Strategy, View
@@ -98,6 +106,32 @@ def test_a_block_that_falls_off_while_being_placed_is_not_the_tower_falling(monk
     assert result.final_levels == 6
 
 
+def test_a_misplaced_block_named_after_its_slot_that_slides_off_is_not_the_tower_falling(
+    monkeypatch,
+):
+    # A block misplaced within its slot takes the slot's name (skills.place_on_top); judged
+    # under its old name, one that then slid off ended a kimura2010 game as a collapse.
+    from jenga_play import skills
+
+    def misplace_then_drop(robot, name, *, level, slot, **_):
+        w = robot.world
+        w.rename_block(name, f"L{level}S{slot}")
+        w.restore_block(f"L{level}S{slot}", ([0.25, 0.0, 0.0075], [0.0, 0.0, 0.0, 1.0]))
+        w.step(0.3)
+        return types.SimpleNamespace(
+            outcome="failed", reason="misplaced: 4 mm off", alignment=None, collapsed=False
+        )
+
+    monkeypatch.setattr(skills, "place_on_top", misplace_then_drop)
+    records = []
+    strategy = _Scripted([Choice("L2S1", max_force_N=0.5)])
+    config = GameConfig(levels=6, perception="truth", max_turns=1)
+    result = play(strategy, config, seed=1, on_attempt=records.append)
+    assert [r["outcome"] for r in records] == ["extracted"], records
+    assert "fell off the top, which stands" in records[0]["reason"]
+    assert not result.collapsed and result.final_levels == 6
+
+
 def test_holes_below_the_top_stay_holes_whatever_a_look_says():
     memory = [[1, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 0]]
     look = [[1, 1, 1], [1, 1, 1], [1, 0, 1], [1, 1, 0]]
@@ -105,6 +139,16 @@ def test_holes_below_the_top_stay_holes_whatever_a_look_says():
     # a block in a hole below the top.
     assert _holes_stay(look, memory) == [[1, 0, 1], [0, 1, 1], [1, 0, 1], [1, 1, 0]]
     assert _holes_stay(look, [[0, 0, 0]] * 4) == look  # no top known: nothing is kept
+
+
+def test_a_belief_in_which_the_standing_tower_could_not_stand_keeps_the_memorys_level():
+    memory = [[1, 1, 1], [0, 1, 1], [1, 1, 1], [0, 1, 0]]
+    look = [[1, 1, 1], [0, 0, 1], [1, 0, 1], [0, 1, 0]]
+    # Level 1 read with its centre gone too: it could not carry the tower, which stands.
+    fixed, restored = _standing(look, memory)
+    assert fixed == [[1, 1, 1], [0, 1, 1], [1, 0, 1], [0, 1, 0]] and restored == 1
+    top_alone = [[1, 1, 1], [1, 1, 1], [1, 0, 0]]  # a lone side block on top carries nothing
+    assert _standing(top_alone, top_alone) == (top_alone, 0)
 
 
 def test_a_block_the_hand_finds_missing_becomes_a_hole_in_the_robots_belief():

@@ -166,6 +166,8 @@ def test_a_side_block_of_a_nominal_tower_comes_out_as_cleanly_as_the_worlds_own_
         # The pull force is still the wrist's reading, and mu times the load while sliding.
         starts = {p: t for t, p in r.phases}
         sliding = (r.times_s > starts["pull"] + 0.5) & (r.times_s < starts["lift"] - 0.3)
+        sliding &= r.model_force_N > 0  # out past its level's blocks it has no contact left
+        assert sliding.sum() > 100
         assert np.median(r.force_N[sliding] / r.model_force_N[sliding]) == pytest.approx(
             1.0, abs=0.1
         )
