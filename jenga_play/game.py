@@ -36,7 +36,7 @@ import numpy as np
 from jenga_play import skills
 from jenga_play.feasibility import FeasibilityConfig, FeasibilityPlanner
 from jenga_play.pull_watch import PullWatch, PullWatchConfig, TruthWatch
-from jenga_play.rules import place_slot
+from jenga_play.rules import place_slot, top_level
 from jenga_play.skills import Robot, SkillConfig, SkillError
 from jenga_play.strategies import Choice, Strategy, View, make_strategy
 from jenga_vision.errors import JengaError
@@ -225,9 +225,8 @@ def _holes_stay(occ: list[list[int]], memory: list[list[int]]) -> list[list[int]
     (Measured in kimura2010 games: holes read as blocks twice in a row became phantom blocks
     the model leaned on, and the robot reached for them again and again.)
     """
-    top = max((lv for lv, row in enumerate(memory) if any(row)), default=-1)
     out = [list(r) for r in occ]
-    for lv in range(min(top, len(out))):
+    for lv in range(min(top_level(memory), len(out))):
         for s in range(3):
             if not memory[lv][s]:
                 out[lv][s] = 0
@@ -241,10 +240,9 @@ def _standing(occ: list[list[int]], memory: list[list[int]]) -> tuple[list[list[
     neither its centre nor both sides misread that level; the memory's row stood. Returns
     the belief and how many levels were restored.
     """
-    top = max((lv for lv, row in enumerate(occ) if any(row)), default=-1)
     out = [list(r) for r in occ]
     restored = 0
-    for lv in range(min(top, len(memory))):
+    for lv in range(min(top_level(occ), len(memory))):
         if not level_pattern_is_stable(out[lv]) and level_pattern_is_stable(memory[lv]):
             out[lv] = list(memory[lv])
             restored += 1
@@ -535,7 +533,6 @@ class Game:
             if choice.name not in w.present:
                 # The jaws closed on nothing: the robot now knows the slot is empty (before,
                 # it kept the phantom block and reached for it again every turn).
-                self._placed_at = None
                 self._own_move(choice.name)
             self.strategy.record(choice, "failed", movement_mm=None, peak_force_N=0.0)
             self._record(rec)

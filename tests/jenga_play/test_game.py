@@ -82,13 +82,21 @@ def test_a_short_game_extracts_places_aborts_and_logs_every_attempt():
     json.dumps(records)  # every record is JSON
 
 
-def test_a_block_that_falls_off_while_being_placed_is_not_the_tower_falling(monkeypatch):
+@pytest.mark.parametrize("renamed", [False, True], ids=["old-name", "slot-name"])
+def test_a_block_that_falls_off_while_being_placed_is_not_the_tower_falling(monkeypatch, renamed):
     """Jenga's rules do not judge the block being moved: the hand lets it drop beside the
-    tower (a stand-in for a placement that tipped off), the tower stands, the game goes on."""
+    tower (a stand-in for a placement that tipped off), the tower stands, the game goes on.
+
+    A block misplaced within its slot takes the slot's name (skills.place_on_top); judged
+    under its old name, one that then slid off ended a kimura2010 game as a collapse.
+    """
     from jenga_play import skills
 
-    def drop_it(robot, name, **_):
+    def drop_it(robot, name, *, level, slot, **_):
         w = robot.world
+        if renamed:
+            w.rename_block(name, f"L{level}S{slot}")
+            name = f"L{level}S{slot}"
         w.restore_block(name, ([0.25, 0.0, 0.0075], [0.0, 0.0, 0.0, 1.0]))
         w.step(0.3)  # it lands on the table
         return types.SimpleNamespace(
@@ -104,32 +112,6 @@ def test_a_block_that_falls_off_while_being_placed_is_not_the_tower_falling(monk
     assert "fell off the top, which stands" in records[0]["reason"]
     assert not result.collapsed and result.extracted == 1 and result.placed == 0
     assert result.final_levels == 6
-
-
-def test_a_misplaced_block_named_after_its_slot_that_slides_off_is_not_the_tower_falling(
-    monkeypatch,
-):
-    # A block misplaced within its slot takes the slot's name (skills.place_on_top); judged
-    # under its old name, one that then slid off ended a kimura2010 game as a collapse.
-    from jenga_play import skills
-
-    def misplace_then_drop(robot, name, *, level, slot, **_):
-        w = robot.world
-        w.rename_block(name, f"L{level}S{slot}")
-        w.restore_block(f"L{level}S{slot}", ([0.25, 0.0, 0.0075], [0.0, 0.0, 0.0, 1.0]))
-        w.step(0.3)
-        return types.SimpleNamespace(
-            outcome="failed", reason="misplaced: 4 mm off", alignment=None, collapsed=False
-        )
-
-    monkeypatch.setattr(skills, "place_on_top", misplace_then_drop)
-    records = []
-    strategy = _Scripted([Choice("L2S1", max_force_N=0.5)])
-    config = GameConfig(levels=6, perception="truth", max_turns=1)
-    result = play(strategy, config, seed=1, on_attempt=records.append)
-    assert [r["outcome"] for r in records] == ["extracted"], records
-    assert "fell off the top, which stands" in records[0]["reason"]
-    assert not result.collapsed and result.final_levels == 6
 
 
 def test_holes_below_the_top_stay_holes_whatever_a_look_says():
