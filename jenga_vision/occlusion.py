@@ -13,9 +13,12 @@ The outlines are compared in the rectified face, where a block's true shape is i
 rectangle. A suspended block is reported ``occluded``: never missing, never a detection.
 
 A third test is added to the paper's two: *appearance*, the share of a block's face whose
-colour changed from the block's last clear view by more than ``change_tolerance``
-(:func:`appearance_change`). A snake over a uniform dark gripper has no edge to follow and may
-keep its shape and size; its colours do not.
+colour changed from the block's last clear view (:func:`changed_pixels`,
+:func:`appearance_change`). A snake over a uniform dark gripper has no edge to follow and may
+keep its shape and size; its colours do not. A shadow changes the colours too, but only in
+brightness, by the same factor in every channel: a pixel counts as changed where its colour's
+channels changed by different factors (its chromaticity moved), or its brightness changed by
+more than a shadow's.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ __all__ = [
     "OcclusionTester",
     "OcclusionTests",
     "appearance_change",
+    "changed_pixels",
     "cross_ratio",
     "occlusion_tests",
     "quad_area",
@@ -67,18 +71,28 @@ class OcclusionConfig:
     cross_ratio_tolerance : float
         ``theta_CR`` as a share of the expected cross-ratio's modulus.
     change_tolerance : float
-        A pixel changed when ``|log(now / before)|`` exceeds this in any channel.
+        A pixel changed when its channels' ``log(now / before)`` differ by more than this
+        (its chromaticity moved).
+    shade_tolerance : float
+        ... or when ``|log(now / before)|`` exceeds this in any channel (more than a
+        shadow or a light's flicker: a factor of 2 at 0.7).
     max_changed_fraction : float
         A block whose changed share exceeds this is suspended.
     min_shape_change : float
         The area and cross-ratio tests count where at least this share changed.
+    refresh_changed_fraction : float
+        A clear block's last clear view is refreshed only where at most this share changed.
+        Kept below ``max_changed_fraction`` so that an occluder that comes in slowly is not
+        learnt, frame by frame, into the view it is compared with.
     """
 
     area_tolerance: float = 0.2
     cross_ratio_tolerance: float = 0.3
     change_tolerance: float = 0.15
-    max_changed_fraction: float = 0.08
+    shade_tolerance: float = 0.7
+    max_changed_fraction: float = 0.12
     min_shape_change: float = 0.02
+    refresh_changed_fraction: float = 0.03
 
     def __post_init__(self) -> None:
         for name in ("area_tolerance", "cross_ratio_tolerance"):
@@ -142,25 +156,59 @@ def occlusion_tests(
     )
 
 
-def appearance_change(
-    now: np.ndarray, before: np.ndarray, *, change_tolerance: float = 0.15
+def changed_pixels(
+    now: np.ndarray,
+    before: np.ndarray,
+    *,
+    change_tolerance: float = 0.15,
+    shade_tolerance: float = 0.7,
 ) -> np.ndarray:
-    """Share of pixels whose colour changed, per patch.
+    """Which pixels' colour changed, beyond what a shadow does.
+
+    Parameters
+    ----------
+    now, before : numpy.ndarray, shape (..., 3)
+        The same pixels now and in their last clear view, float and positive (blurred colour
+        + 1).
+    change_tolerance : float
+        Changed where the channels' log ratios ``log(now / before)`` spread (max - min) more
+        than this.
+    shade_tolerance : float
+        Changed where any channel's ``|log(now / before)|`` exceeds this.
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (...)
+    """
+    r = np.log(np.asarray(now, dtype=np.float32) / np.asarray(before, dtype=np.float32))
+    hi, lo = r.max(axis=-1), r.min(axis=-1)
+    return (hi - lo > change_tolerance) | (hi > shade_tolerance) | (lo < -shade_tolerance)
+
+
+def appearance_change(
+    now: np.ndarray,
+    before: np.ndarray,
+    *,
+    change_tolerance: float = 0.15,
+    shade_tolerance: float = 0.7,
+) -> np.ndarray:
+    """Share of pixels whose colour changed (:func:`changed_pixels`), per patch.
 
     Parameters
     ----------
     now, before : numpy.ndarray, shape (B, h, w, 3)
         Patches of the same blocks in the current frame and in their last clear view, float
         and positive (blurred colour + 1).
-    change_tolerance : float
-        A pixel changed when ``|log(now / before)|`` exceeds this in any channel.
+    change_tolerance, shade_tolerance : float
+        As in :func:`changed_pixels`.
     """
     a = np.asarray(now, dtype=np.float32)
-    b = np.asarray(before, dtype=np.float32)
     if a.size == 0:
         return np.zeros(len(a))
-    diff = np.max(np.abs(np.log(a / b)), axis=-1)
-    return (diff > change_tolerance).reshape(len(a), -1).mean(axis=1)
+    diff = changed_pixels(
+        a, before, change_tolerance=change_tolerance, shade_tolerance=shade_tolerance
+    )
+    return diff.reshape(len(a), -1).mean(axis=1)
 
 
 class OcclusionTester:

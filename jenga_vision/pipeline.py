@@ -343,7 +343,16 @@ class BlockPipeline:
         if track:
             by_cell = {cells.index(b.level, b.slot): b for b in blocks if not b.recessed}
             self.tracker.update(
-                cells, view_face, decision.present, on_face, refined, step, view, by_cell, odds
+                cells,
+                view_face,
+                decision.present,
+                on_face,
+                refined,
+                step,
+                view,
+                by_cell,
+                odds,
+                fitted=fitted,
             )
         t7 = clock()
         timing["assignment"] -= tracking_s

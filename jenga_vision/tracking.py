@@ -27,7 +27,7 @@ from jenga_vision.errors import JengaError
 from jenga_vision.filters import gaussian
 from jenga_vision.homography import FaceFrame
 from jenga_vision.layout import FaceCells
-from jenga_vision.occlusion import OcclusionConfig, occlusion_tests
+from jenga_vision.occlusion import OcclusionConfig, changed_pixels, occlusion_tests
 
 __all__ = [
     "BlockTracker",
@@ -91,6 +91,9 @@ class TrackingStep:
         Which test suspended it.
     changed : numpy.ndarray
         Per cell: the share of its view that changed since its last clear view.
+    off_shape : numpy.ndarray of bool
+        Per block on the face: its outline fails the area or cross-ratio test, whether or
+        not its view changed.
     """
 
     suspended: np.ndarray
@@ -98,6 +101,7 @@ class TrackingStep:
     cross_ratio_failed: np.ndarray
     appearance_failed: np.ndarray
     changed: np.ndarray
+    off_shape: np.ndarray
 
 
 def blurred_face(face_bgr: np.ndarray, face: FaceFrame, *, blur_mm: float) -> np.ndarray:
@@ -213,16 +217,19 @@ class BlockTracker:
     def changed_share(self, view: np.ndarray, face: FaceFrame, cells: FaceCells) -> np.ndarray:
         """Per cell, the share of its view that changed since its last clear view.
 
-        ``view`` and ``face`` are a :func:`half_view`; a pixel changed where its colour left
-        ``[ref / e^t, ref * e^t]`` in any channel (``t`` the change tolerance).
+        ``view`` and ``face`` are a :func:`half_view`; what counts as changed is
+        :func:`~jenga_vision.occlusion.changed_pixels` (shadows do not).
         """
         n = len(cells)
         if self.reference is None or self.reference.shape != view.shape:
             return np.full(n, np.nan)
         c = self.config.occlusion
-        ref = self.reference
-        up = np.exp(c.change_tolerance)
-        diff = ((view > ref * up) | (view * up < ref)).any(axis=2)
+        diff = changed_pixels(
+            view,
+            self.reference,
+            change_tolerance=c.change_tolerance,
+            shade_tolerance=c.shade_tolerance,
+        )
         cmap = self.cell_map(face, cells)
         inside = cmap >= 0
         idx = cmap[inside]
@@ -258,7 +265,9 @@ class BlockTracker:
         moved = change >= c.min_shape_change
         area = tests.area_failed & tracked & moved
         cross = tests.cross_ratio_failed & tracked & moved
-        return TrackingStep(area | cross | appearance, area, cross, appearance, changed)
+        return TrackingStep(
+            area | cross | appearance, area, cross, appearance, changed, tests.suspended
+        )
 
     def recessed_occluded(self, cells: FaceCells, step: TrackingStep) -> np.ndarray:
         """Per cell: a recessed centre whose level's front hole changed (something covers it)."""
@@ -281,6 +290,7 @@ class BlockTracker:
         view: np.ndarray,
         blocks: dict,
         odds: np.ndarray,
+        fitted: np.ndarray | None = None,
     ) -> None:
         """Carry the frame into the tracks (see the module docstring).
 
@@ -304,18 +314,31 @@ class BlockTracker:
             Reported blocks by cell index (their last good pose is kept).
         odds : numpy.ndarray
             The log-odds this frame's decision used (averaged, from :meth:`evidence`).
+        fitted : numpy.ndarray, optional
+            Their fitted rectangles as snakes. A clear block whose refined outline is off its
+            shape keeps this instead, so that the next frame's snake does not start from a
+            drifted outline (on faint edges a snake carried from frame to frame creeps).
         """
-        outline_of = {int(i): outlines[j] for j, i in enumerate(on_face)}
+        keep = np.array(outlines, copy=True)
+        if step is not None and fitted is not None and len(keep):
+            keep[step.off_shape] = np.asarray(fitted)[step.off_shape]
+        outline_of = {int(i): keep[j] for j, i in enumerate(on_face)}
         n = len(cells)
         busy = np.zeros(n, dtype=bool)
+        steady = np.ones(n, dtype=bool)
         if step is not None:
+            oc = self.config.occlusion
             busy[on_face[step.suspended]] = True
-            busy |= np.nan_to_num(step.changed) > self.config.occlusion.max_changed_fraction
-        # The reference view: each clear cell's region takes this frame's view.
+            change = np.nan_to_num(step.changed)
+            busy |= change > oc.max_changed_fraction
+            # Not while something is near: an occluder coming in has covered a neighbour
+            # before it shows in this cell's changed share.
+            steady = ~self.busy_near(cells, busy) & (change <= oc.refresh_changed_fraction)
+        # The reference view: each steady cell's region takes this frame's view.
         if self.reference is None or self.reference.shape != view.shape:
             self.reference = view.copy()
         else:
-            clear = np.append(~busy, False)  # index -1 (outside every cell): keep
+            clear = np.append(steady, False)  # index -1 (outside every cell): keep
             refresh = clear[self.cell_map(face, cells)]
             np.copyto(self.reference, view, where=refresh[..., None])
         for i in np.flatnonzero(~cells.recessed):

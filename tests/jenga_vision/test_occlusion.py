@@ -1,7 +1,13 @@
 import numpy as np
 import pytest
 
-from jenga_vision.occlusion import appearance_change, cross_ratio, occlusion_tests, quad_area
+from jenga_vision.occlusion import (
+    appearance_change,
+    changed_pixels,
+    cross_ratio,
+    occlusion_tests,
+    quad_area,
+)
 
 
 def _rect(x0, y0, x1, y1):
@@ -40,3 +46,17 @@ def test_appearance_change_counts_the_covered_share():
     covered = now.copy()
     covered[0, :, :10] = 20.0  # a dark gripper over a quarter
     assert appearance_change(covered, before)[0] == pytest.approx(0.25)
+
+
+def test_a_shadow_is_no_change_but_a_grey_gripper_over_wood_is():
+    wood = np.array([[200.0, 160.0, 120.0]])  # BGR-ish order does not matter here
+    shade = wood * 0.6  # the same factor in every channel: a shadow
+    assert not changed_pixels(shade, wood)[0]
+    assert changed_pixels(wood * 0.45, wood)[0]  # darker than a shadow
+    grey = np.array([[60.0, 60.0, 70.0]])  # a dark gripper: its chromaticity differs
+    assert changed_pixels(grey, wood)[0]
+    # on pale, nearly grey wood the gripper is told by its brightness alone
+    pale = np.array([[210.0, 205.0, 200.0]])
+    assert changed_pixels(grey, pale)[0]
+    tint = wood * np.array([1.0, 1.0, 1.2])  # a colour change of 18 %
+    assert changed_pixels(tint, wood)[0]

@@ -93,5 +93,9 @@ def test_sequence_tracks_and_flags_the_occluded(occlusion_sequence):
     assert m["occlusion_flag_rate"] >= 0.95, m
     assert m["occluded_reported_as_hole"] == 0
     assert m["occluded_reported_as_detection"] == 0
+    # Blocks the gripper covers less than a tenth of, or only shades, are still tracked
+    # (before the shade-blind change test and the slow reference: 4 such, recall 0.977).
+    assert m["visible_reported_occluded"] == 0
+    assert m["block_recall"] >= 0.995
     assert m["block_recall"] >= 0.97 and m["block_precision"] >= 0.97, m
     assert m["occupancy_accuracy"] >= 0.97, m
