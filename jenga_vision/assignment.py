@@ -29,11 +29,13 @@ from jenga_vision.layout import FaceCells
 from jenga_vision.tower import SLOTS
 
 __all__ = [
+    "CUES",
     "STABLE_PATTERNS",
     "AssignmentConfig",
     "LevelAssigner",
     "Occupancy",
     "cell_candidates",
+    "cue_scores",
     "decide_occupancy",
     "hole_log_odds",
 ]
@@ -48,8 +50,12 @@ class AssignmentConfig:
     """How the evidence turns into log-odds of a hole, and the priors of the choice.
 
     Each cue gives a score (positive: a hole) that is linear in its measurement between two
-    anchors and clipped; a cell's log-odds are the strongest cue's score, less
-    ``candidate_weight`` where a candidate was found in it.
+    anchors and clipped (0 where the cue does not apply). A cell's log-odds are a weighted sum
+    of the scores, less ``candidate_weight`` where a candidate was found in it, plus
+    ``hole_bias``: a logistic model of the cues, whose weights were fitted on the development
+    sets (``datasets/eval/make_dev_sets.sh``; :mod:`jenga_vision.cue_fit`), never on the
+    evaluation sets. With ``combine="max"`` the log-odds are the strongest cue's score less
+    ``candidate_weight`` (one cue alone decides; the weights are then unused).
 
     Parameters
     ----------
@@ -69,6 +75,12 @@ class AssignmentConfig:
         Wall coherence at which the grain cue starts to count, and counts fully.
     clip : float
         Largest magnitude of one cue's score.
+    combine : str
+        ``"sum"`` (the logistic model) or ``"max"``.
+    r2_weight, background_weight, wall_weight, interior_weight : float
+        Weights of the cues' scores in the sum.
+    hole_bias : float
+        The sum's constant.
     candidate_weight : float
         Log-odds against a hole where a candidate was found.
     present_prior : float
@@ -92,7 +104,13 @@ class AssignmentConfig:
     coherence_floor: float = 0.15
     coherence_full: float = 0.5
     clip: float = 4.0
-    candidate_weight: float = 1.5
+    combine: str = "sum"
+    r2_weight: float = 1.263
+    background_weight: float = 1.465
+    wall_weight: float = 1.008
+    interior_weight: float = 0.593
+    hole_bias: float = 5.493
+    candidate_weight: float = 2.517
     present_prior: float = 0.25
     top_full_prior: float = 2.0
 
@@ -101,6 +119,8 @@ class AssignmentConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise JengaError(f"{name} must be positive, got {value!r}")
+        if self.combine not in ("sum", "max"):
+            raise JengaError(f"combine must be 'sum' or 'max', got {self.combine!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,10 +158,19 @@ def _score(x: np.ndarray, anchor: float, scale: float, clip: float, below: bool)
     return np.clip(np.nan_to_num(s, nan=-np.inf), -clip, clip)
 
 
-def hole_log_odds(
-    evidence: HoleEvidence, has_candidate: np.ndarray, config: AssignmentConfig = AssignmentConfig()
-) -> np.ndarray:
-    """Log-odds that each cell is a hole (NaN for cells without a visible face)."""
+CUES = ("partition_r2", "background_step", "wall_error", "interior_error")
+
+
+def cue_scores(
+    evidence: HoleEvidence, config: AssignmentConfig = AssignmentConfig()
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each cue's clipped score per cell (positive: a hole), and where the cue applies.
+
+    Returns
+    -------
+    scores, applies : numpy.ndarray, shape (4, n)
+        In the order of :data:`CUES`; a score is ``-clip`` where its cue does not apply.
+    """
     c = config
     r2 = _score(evidence.partition_r2, c.r2_hole, c.r2_scale, c.clip, below=False)
     bg = _score(evidence.background_step, c.background_hole, c.background_scale, c.clip, True)
@@ -153,8 +182,22 @@ def hole_log_odds(
     wall = np.where(np.isfinite(evidence.wall_error), colour + c.grain_weight * grain, -np.inf)
     wall = np.clip(wall, -c.clip, c.clip)
     interior = _score(evidence.interior_error, c.interior_hole, c.interior_scale, c.clip, True)
-    score = np.max(np.stack([r2, bg, wall, interior]), axis=0)
-    score = np.where(np.isfinite(score), score, -c.clip)
+    applies = np.stack([np.isfinite(getattr(evidence, name)) for name in CUES])
+    return np.stack([r2, bg, wall, interior]), applies
+
+
+def hole_log_odds(
+    evidence: HoleEvidence, has_candidate: np.ndarray, config: AssignmentConfig = AssignmentConfig()
+) -> np.ndarray:
+    """Log-odds that each cell is a hole (NaN for cells without a visible face)."""
+    c = config
+    cues, applies = cue_scores(evidence, c)
+    if c.combine == "max":
+        score = np.max(cues, axis=0)
+    else:
+        # A cue that does not apply adds nothing.
+        w = np.array([c.r2_weight, c.background_weight, c.wall_weight, c.interior_weight])
+        score = c.hole_bias + np.sum(w[:, None] * np.where(applies, cues, 0.0), axis=0)
     score = score - c.candidate_weight * np.asarray(has_candidate, dtype=np.float64)
     return np.where(np.isnan(evidence.partition_r2), np.nan, score)
 

@@ -39,7 +39,7 @@ from jenga_vision.camera_geometry import (
 )
 from jenga_vision.candidates import CandidateConfig, CandidateLocator, Candidates
 from jenga_vision.errors import JengaError
-from jenga_vision.holes import HoleConfig, HoleEvidenceStage
+from jenga_vision.holes import HoleConfig, HoleEvidence, HoleEvidenceStage
 from jenga_vision.homography import (
     FaceFrame,
     FaceRectifier,
@@ -151,6 +151,8 @@ class FrameDebug:
     outlines_px: np.ndarray
     outline_names: list
     tracking: TrackingStep | None
+    evidence: HoleEvidence | None = None
+    has_candidate: np.ndarray | None = None
 
 
 @dataclass
@@ -373,6 +375,8 @@ class BlockPipeline:
                 refined,
                 [block_name(int(cells.level[i]), int(cells.slot[i])) for i in on_face],
                 step,
+                evidence,
+                has,
             )
         return FrameResult(decision.occupancy, blocks, timing_ms, dbg)
 
