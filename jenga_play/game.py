@@ -739,6 +739,19 @@ class Game:
                     end = self._out_of_budget()
             if end == "no candidate left" and self._opponent is not None and r.loser is None:
                 r.loser = "robot"
+            if end == "no candidate left" and self.occupancy is not None:
+                # What the robot believed when it gave up, and where that was wrong (the
+                # world's truth scores perception only).
+                rows = "/".join("".join(map(str, row)) for row in self.occupancy)
+                truth = occupancy_of(self.robot.world)
+                wrong = [
+                    f"L{lv}S{sl}"
+                    for lv in range(max(len(self.occupancy), len(truth)))
+                    for sl in range(3)
+                    if (self.occupancy[lv][sl] if lv < len(self.occupancy) else 0)
+                    != (truth[lv][sl] if lv < len(truth) else 0)
+                ]
+                r.notes.append(f"belief at the end: {rows}; wrong cells: {wrong or 'none'}")
             r.end_reason = end
         finally:
             self.planner.close()

@@ -389,14 +389,42 @@ class JengaWorld:
         A block is known by its slot, ``L{level}S{slot}``: frames label it by that name,
         ground truth and the force model read its level and slot from it. When the robot
         puts an extracted block on top, the block takes the name of its new slot.
+
+        A block that held the name before and is gone from the tower (it was taken out, or
+        fell off and was removed) takes ``old`` in exchange, the name of the slot the renamed
+        block left, which is empty too. (Refused, a kimura2010 game ended in an error: a block
+        misplaced at L20S2, where one had fallen off before.)
+
+        Raises
+        ------
+        JengaError
+            If ``new`` names a block in the tower.
         """
         body = self._check_block(old)
-        level, slot = parse_block_name(new)
-        if new in self.block_ids:
+        parse_block_name(new)
+        if new in self.present:
             raise JengaError(f"cannot rename {old} to {new}: {new} is another block")
-        self.block_ids[new] = self.block_ids.pop(old)
+        gone = self.block_ids.get(new)
+        gone_entry = None
+        if gone is not None:
+            gone_entry = (self.placements.pop(new), self.reference.pop(new, None))
+            del self.block_ids[new]
+        self._take_name(old, new, body, self.placements.pop(old))
+        if gone is not None and gone_entry is not None:
+            placement, ref = gone_entry
+            self.block_ids[old] = gone
+            self._name_of[gone] = old
+            lv, sl = parse_block_name(old)
+            dims = dataclasses.replace(placement.dims, name=old, level=lv, slot=sl)
+            self.placements[old] = dataclasses.replace(placement, dims=dims)
+            if ref is not None:
+                self.reference[old] = ref
+
+    def _take_name(self, old: str, new: str, body: int, placement: BlockPlacement) -> None:
+        level, slot = parse_block_name(new)
+        del self.block_ids[old]
+        self.block_ids[new] = body
         self._name_of[body] = new
-        placement = self.placements.pop(old)
         dims = dataclasses.replace(placement.dims, name=new, level=level, slot=slot)
         # Where it stands now becomes its built pose (what restore_block puts it back to).
         pos, orn = self.client.getBasePositionAndOrientation(body)

@@ -242,6 +242,30 @@ def test_remove_and_restore_block_are_reversible():
         assert world.weight_above_N(0) == pytest.approx(18 * 0.0128 * 9.81, rel=1e-12)
 
 
+def test_a_block_takes_the_name_of_a_top_slot_whose_block_fell_off():
+    with _world() as world:
+        top = world.levels
+        first, second = world.block_ids["L1S0"], world.block_ids["L2S0"]
+        for name in ("L1S0", "L2S0"):
+            world.remove_block(name)
+        above = world.placements["L5S1"].center_m
+        pose = ([above[0], above[1], above[2] + world.spec.block_height_m], [0, 0, 0, 1])
+        world.restore_block("L1S0", pose)
+        world.rename_block("L1S0", f"L{top}S1")
+        world.remove_block(f"L{top}S1")  # it fell off the top
+        world.restore_block("L2S0", pose)
+        world.rename_block("L2S0", f"L{top}S1")
+        # The one that fell off took the name of the slot the new one left (empty too).
+        assert world.block_ids[f"L{top}S1"] == second
+        assert world.block_ids["L2S0"] == first
+        assert f"L{top}S1" in world.present and "L2S0" not in world.present
+        assert world.name_of(first) == "L2S0" and world.name_of(second) == f"L{top}S1"
+        assert world.placements["L2S0"].dims.level == 2
+        assert world.placements[f"L{top}S1"].dims.slot == 1
+        with pytest.raises(JengaError, match="is another block"):
+            world.rename_block("L3S1", f"L{top}S1")
+
+
 @pytest.mark.parametrize("bad", ["L9S0", "L6S0", "L2S3", "nope", "table"])
 def test_unknown_block_names_raise(bad):
     with _world() as world:
