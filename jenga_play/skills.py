@@ -107,7 +107,11 @@ class SkillConfig:
         before they went to 0.3 m/s: carried at 0.15 m/s and 1.2 m/s^2, blocks landed
         2.4-10 mm off their slots in 4 of 44 placements, against 1 of 26).
     near_speed_mps : float
-        The last centimetres in to a block and out again.
+        The last centimetres in to a block, and out again with a block in the jaws.
+    back_off_speed_mps, back_off_accel_mps2 : float
+        Out again with open, empty jaws (or the nail) after a stopped pull or push, straight
+        back along the approach (the jaws are ``jaw_clearance_m`` wider than the block). At
+        the near speed this took about 1.5 s of each aborted attempt's 6.5-8.5.
     pull_speed_mps : float
         Pull speed (physics-notes.md measured pulls at 3 cm/s).
     pull_accel_mps2 : float
@@ -168,6 +172,8 @@ class SkillConfig:
     carry_speed_mps: float = 0.075
     carry_accel_mps2: float = 0.6
     near_speed_mps: float = 0.03
+    back_off_speed_mps: float = 0.1
+    back_off_accel_mps2: float = 0.5
     pull_speed_mps: float = 0.03
     pull_accel_mps2: float = 0.05
     push_speed_mps: float = 0.02
@@ -195,6 +201,8 @@ class SkillConfig:
             "carry_speed_mps",
             "carry_accel_mps2",
             "near_speed_mps",
+            "back_off_speed_mps",
+            "back_off_accel_mps2",
             "pull_speed_mps",
             "pull_accel_mps2",
             "push_speed_mps",
@@ -1128,7 +1136,7 @@ def _back_off(robot: Robot, width_m: float) -> None:
         back = -np.array([math.cos(heading), math.sin(heading), 0.0])
         out = robot.clear_point(here, back)
         if np.linalg.norm(out - here) > 1e-6:
-            robot.move_line(out, cfg.near_speed_mps)
+            robot.move_line(out, cfg.back_off_speed_mps, accel_mps2=cfg.back_off_accel_mps2)
     robot.held = None
     arm.set_finger_collisions(True)
 
@@ -1478,7 +1486,11 @@ def _push_through(robot: Robot, rec: _Recorder, name: str, centre, d, limit, fac
         # Out of the slot as thin as it went in, then the fingers are solid again.
         arm.release_hold()
         robot._target = None  # from where the servos are, not where the push was going
-        robot.move_line(robot.clear_point(robot.tcp(), d), cfg.near_speed_mps)
+        robot.move_line(
+            robot.clear_point(robot.tcp(), d),
+            cfg.back_off_speed_mps,
+            accel_mps2=cfg.back_off_accel_mps2,
+        )
         arm.set_finger_collisions(True)
         raise
     arm.release_hold()
