@@ -109,9 +109,10 @@ class SkillConfig:
     near_speed_mps : float
         The last centimetres in to a block, and out again with a block in the jaws.
     back_off_speed_mps, back_off_accel_mps2 : float
-        Out again with open, empty jaws (or the nail) after a stopped pull or push, straight
-        back along the approach (the jaws are ``jaw_clearance_m`` wider than the block). At
-        the near speed this took about 1.5 s of each aborted attempt's 6.5-8.5.
+        Out again with open, empty jaws (or the nail) after a stopped pull or push, after a
+        push and after a placement, straight back along the approach (the jaws are
+        ``jaw_clearance_m`` wider than the block). At the near speed this took about 1.5 s
+        of each aborted attempt's 6.5-8.5.
     pull_speed_mps : float
         Pull speed (physics-notes.md measured pulls at 3 cm/s).
     pull_accel_mps2 : float
@@ -641,6 +642,10 @@ class Robot:
         region to the target, which must itself be clear: direct, or round by the points
         :meth:`_round_by` chooses if the direct line would pass too close.
         """
+        with self.world.left_alone():
+            self._move_clear(target_m, holding=holding, monitor=monitor)
+
+    def _move_clear(self, target_m, *, holding, monitor) -> None:
         cfg = self.config
         reach = self._reach_m(holding)
         target = np.asarray(target_m, dtype=float)
@@ -923,7 +928,11 @@ class _Recorder:
         self.force.append(self.sign * float(-reading.force_N @ self.direction))
         self.wrist.append(reading.force_N)
         self.jaw.append(r.arm.jaw_reading(self.body).normal_N if held else (0.0, 0.0))
-        if held and self.start_pos is not None:
+        if held and self.start_pos is not None and w.frozen and self.model:
+            # A frozen tower's contacts carry no forces; its loads are those it froze with.
+            self.model.append(self.model[-1])
+            self.travel.append(self.travel[-1])
+        elif held and self.start_pos is not None:
             self.model.append(w.physics.mu * _vertical_load_N(w, self.body, r.arm.body))
             pos = w.block_pose(self.name)[0]
             self.travel.append(float((pos - self.start_pos) @ self.direction) * self.sign)
@@ -1136,7 +1145,8 @@ def _back_off(robot: Robot, width_m: float) -> None:
         back = -np.array([math.cos(heading), math.sin(heading), 0.0])
         out = robot.clear_point(here, back)
         if np.linalg.norm(out - here) > 1e-6:
-            robot.move_line(out, cfg.back_off_speed_mps, accel_mps2=cfg.back_off_accel_mps2)
+            with robot.world.left_alone():
+                robot.move_line(out, cfg.back_off_speed_mps, accel_mps2=cfg.back_off_accel_mps2)
     robot.held = None
     arm.set_finger_collisions(True)
 
@@ -1351,11 +1361,13 @@ def _extract(
         stand = near_end + d * (cfg.standoff_m + tip)
         rec.phase("approach")
         arm.open_gripper(opening)
-        robot.move_clear(robot.clear_point(stand, d), monitor=rec)
-        robot.move_line(stand, cfg.free_speed_mps, attitude=attitude, monitor=rec)
-        robot.open_jaws(opening, monitor=rec)
-        robot.move_line(pre, cfg.near_speed_mps, monitor=rec)
-        robot.hold_still(0.1, monitor=rec)
+        # Up to the pre-grasp point the jaws stay clear of the tower (JengaWorld.left_alone).
+        with w.left_alone():
+            robot.move_clear(robot.clear_point(stand, d), monitor=rec)
+            robot.move_line(stand, cfg.free_speed_mps, attitude=attitude, monitor=rec)
+            robot.open_jaws(opening, monitor=rec)
+            robot.move_line(pre, cfg.near_speed_mps, monitor=rec)
+            robot.hold_still(0.1, monitor=rec)
         arm.tare_wrist()
         if not push_first:
             arm.set_finger_collisions(False, except_bodies=[body])
@@ -1444,12 +1456,13 @@ def _push_through(robot: Robot, rec: _Recorder, name: str, centre, d, limit, fac
     d = _axis_3d(orn, d)
     near_end = centre + d * dims.length_m / 2.0
     rec.phase("approach")
-    robot.close_nail(monitor=rec)
     stand = near_end + d * (cfg.standoff_m + tip)
-    robot.move_clear(robot.clear_point(stand, d), monitor=rec)
-    robot.move_line(stand, cfg.free_speed_mps, attitude=_grip_attitude(orn, d), monitor=rec)
-    robot.move_line(near_end + d * (cfg.pre_grasp_m + tip), cfg.near_speed_mps, monitor=rec)
-    robot.hold_still(0.1, monitor=rec)
+    with w.left_alone():
+        robot.close_nail(monitor=rec)
+        robot.move_clear(robot.clear_point(stand, d), monitor=rec)
+        robot.move_line(stand, cfg.free_speed_mps, attitude=_grip_attitude(orn, d), monitor=rec)
+        robot.move_line(near_end + d * (cfg.pre_grasp_m + tip), cfg.near_speed_mps, monitor=rec)
+        robot.hold_still(0.1, monitor=rec)
     arm.tare_wrist()
     rec.phase("push")
     pos_t = robot.block_pose_tower(name)[0]
@@ -1495,8 +1508,15 @@ def _push_through(robot: Robot, rec: _Recorder, name: str, centre, d, limit, fac
         raise
     arm.release_hold()
     rec.phase("back out")
-    robot.hold_still(0.1, monitor=rec)
-    robot.move_line(robot.clear_point(target, d), cfg.near_speed_mps, monitor=rec)
+    # The pushed tower is frozen only once it rests, and thawed by anything within 2 mm.
+    with w.left_alone():
+        robot.hold_still(0.1, monitor=rec)
+        robot.move_line(
+            robot.clear_point(target, d),
+            cfg.back_off_speed_mps,
+            accel_mps2=cfg.back_off_accel_mps2,
+            monitor=rec,
+        )
     arm.set_finger_collisions(True)
 
 
@@ -1607,9 +1627,10 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
     opening = min(arm.config.max_opening_m, dims.width_m + cfg.jaw_clearance_m)
     try:
         rec.phase("hand over")
-        robot.home()
-        robot.open_jaws(opening, monitor=rec)
-        robot.hand_over(name)
+        with w.left_alone():
+            robot.home()
+            robot.open_jaws(opening, monitor=rec)
+            robot.hand_over(name)
         body = w.block_ids[name]
         rec.phase("turn")
         angle, sign = robot.aligning_angle(target_t, axis_t)
@@ -1636,14 +1657,15 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
         rec.work_along(np.array([0.0, 0.0, 1.0]))
         rec.phase("carry")
         here = robot.tcp()
-        if here[2] < carry_z:
-            robot.move_line([here[0], here[1], carry_z], cfg.near_speed_mps, monitor=rec)
-        robot.move_line(
-            [tcp_at[0], tcp_at[1], carry_z],
-            cfg.carry_speed_mps,
-            accel_mps2=cfg.carry_accel_mps2,
-            monitor=rec,
-        )
+        with w.left_alone():
+            if here[2] < carry_z:
+                robot.move_line([here[0], here[1], carry_z], cfg.near_speed_mps, monitor=rec)
+            robot.move_line(
+                [tcp_at[0], tcp_at[1], carry_z],
+                cfg.carry_speed_mps,
+                accel_mps2=cfg.carry_accel_mps2,
+                monitor=rec,
+            )
         arm.set_finger_collisions(False, except_bodies=[body])
         rec.phase("lower")
         robot.hold_still(0.1, monitor=rec)
@@ -1670,7 +1692,14 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
         robot.held = None
         robot.hold_still(0.2, monitor=rec)
         rec.phase("retreat")
-        robot.move_line(robot.clear_point(robot.tcp(), d), cfg.near_speed_mps, monitor=rec)
+        # Open jaws slide off the placed block as they do after a stopped pull.
+        with w.left_alone():
+            robot.move_line(
+                robot.clear_point(robot.tcp(), d),
+                cfg.back_off_speed_mps,
+                accel_mps2=cfg.back_off_accel_mps2,
+                monitor=rec,
+            )
         arm.set_finger_collisions(True)
         w.reference[name] = w.block_pose(name)
         final = w.block_pose(name)

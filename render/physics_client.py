@@ -53,6 +53,8 @@ class PhysicsClient:
         attr = getattr(pybullet, name)
         if inspect.isbuiltin(attr):
             attr = functools.partial(attr, physicsClientId=self.id)
+            # Kept, so the next lookup skips this method: a game makes millions of calls.
+            self.__dict__[name] = attr
         return attr
 
     def disconnect(self) -> None:
@@ -60,3 +62,6 @@ class PhysicsClient:
         if self.id >= 0:
             pybullet.disconnect(physicsClientId=self.id)
             self.id = -1
+            # pybullet reuses a freed id: bound functions must not reach the next server.
+            for name in [k for k, v in self.__dict__.items() if isinstance(v, functools.partial)]:
+                del self.__dict__[name]

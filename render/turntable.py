@@ -12,7 +12,11 @@ an 8-level tower turned 180 degrees by its friction alone came back with levels 
 0.5-2 rad/s; slower turns creep more, more solver iterations made it worse). So the default
 ``"rigid"`` drive turns the plate and every present block together as one rigid body, tick by
 tick with consistent velocities, while the physics keeps stepping (the arm, the clock and the
-sensors carry on); the tower's internal state is exactly what it was before the turn.
+sensors carry on); the tower's internal state is exactly what it was before the turn. As the
+tower is reset every tick, the steps between ticks change nothing in it: with nothing within
+2 mm of it they are skipped (only the clock runs; an arm at rest has nothing to simulate),
+and with a block held they simulate the arm and that block against a frozen tower
+(:meth:`render.world.JengaWorld.freeze_blocks`). Turns were a fifth of a game's wall time.
 ``"physics"`` drives the plate's joint with a servo and lets friction carry the tower, creep
 and all.
 
@@ -225,31 +229,54 @@ class Turntable:
         """
         if not math.isfinite(angle_rad):
             raise JengaError(f"turntable angle must be finite, got {angle_rad!r}")
+        self.world.thaw()
         start = self.angle_rad()
         angles, speeds = self.profile(start, float(angle_rad))
         rigid = self.config.drive == "rigid"
         carried = self._tower_frame_poses(start, exclude) if rigid else {}
+        # See the module notes: a touch hands the rest of the turn back to the physics.
+        kinematic = rigid and not exclude and self._untouched(carried)
+        if rigid and not kinematic:
+            # What is stepped is what the table does not carry (the arm, a held block).
+            self.world.freeze_blocks(self.world.name_of(b) for b in carried)
         stopped = False
         for a, v in zip(angles, speeds, strict=True):
             self._hold(a, v)
             if rigid:
                 self._place_rigidly(carried, float(a), float(v))
-            self.world.step(self.config.tick_s)
+            if kinematic:
+                kinematic = self._untouched(carried)
+            if kinematic:
+                self.world.pass_time(self.config.tick_s)
+            else:
+                self.world.step(self.config.tick_s)
             if on_tick is not None and on_tick():
                 stopped = True
                 break
         if rigid:
             end = float(angles[-1]) if not stopped else self.angle_rad()
             self._place_rigidly(carried, end, 0.0)
+            self.world.thaw()
         if stopped:
             self._hold(self.angle_rad())
         else:
             self._hold(float(angle_rad))
         if settle_s > 0:
-            self.world.step(settle_s)
+            if kinematic:
+                with self.world.left_alone():
+                    self.world.step(settle_s)
+            else:
+                self.world.step(settle_s)
         turned = self.angle_rad() - start
         self._turn_reference(turned, exclude)
         return turned
+
+    def _untouched(self, carried: dict) -> bool:
+        """Whether nothing but the carried blocks is within 2 mm of them (an arm, a held block)."""
+        w = self.world
+        others = list(w.occluder_ids.values())
+        others += [b for n, b in w.block_ids.items() if n in w.present and b not in carried]
+        return not (w.blocks_near(others) & set(carried))
 
     def _tower_frame_poses(
         self, angle: float, exclude: Collection[str] = ()

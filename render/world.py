@@ -11,11 +11,12 @@ Every world owns its own physics client, so several worlds can live in one proce
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import math
 import tempfile
-from collections.abc import Callable, Collection, Iterable, Sequence
+from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -73,6 +74,10 @@ class PhysicsConfig:
     0.46 mm at 0.85 and 1.2 mm at 0.65-0.7, growing; at 0.5-0.6 nothing creeps (0.24 mm,
     the first sag). Full towers (seeds 0-2) sag 0.21-0.32 mm in the first second (0.15-0.23
     at 0.85) and then stand within 0.03 mm; 0.1 creeps 1.1 mm.
+
+    ``rest_window_s`` and ``rest_drift_m``: inside :meth:`JengaWorld.left_alone`, a tower
+    is frozen (see there) when no block's mean position over the second half of the last
+    ``rest_window_s`` is more than ``rest_drift_m`` from its mean over the first half.
     """
 
     time_step_s: float = 1.0 / 480.0
@@ -84,6 +89,8 @@ class PhysicsConfig:
     gravity_mps2: float = 9.81
     max_speed_mps: float = 20.0
     build_overlap_m: float = 1.0e-5
+    rest_window_s: float = 0.25
+    rest_drift_m: float = 2.0e-5
 
     def __post_init__(self) -> None:
         if not (0 < self.time_step_s <= 0.01):
@@ -94,6 +101,8 @@ class PhysicsConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and 0 <= value <= 2):
                 raise JengaError(f"{name} must be in [0, 2], got {value!r}")
+        if not (self.rest_window_s > 0 and self.rest_drift_m > 0):
+            raise JengaError("rest_window_s and rest_drift_m must be positive")
 
 
 @dataclass(frozen=True)
@@ -234,6 +243,17 @@ class JengaWorld:
         self._name_of = {v: k for k, v in self.block_ids.items()}
         self._name_of.update({v: k for k, v in self.scene_ids.items()})
         self.reference: dict[str, tuple[np.ndarray, np.ndarray]] = self.block_poses()
+        # The freeze of a tower at rest (left_alone): how deep the spans nest, the frozen
+        # bodies' (mass, inertia), and the recent positions the rest test reads.
+        self._alone_depth = 0
+        self._frozen: dict[int, tuple[float, tuple]] = {}
+        self._kept: set[int] = set()  # blocks on the turntable, left dynamic under a freeze
+        self._links: dict[int, tuple[int, ...]] = {}
+        self._rest_samples: collections.deque = collections.deque()
+        self._rest_names: tuple[str, ...] = ()
+        self.frozen_s = 0.0
+        self._alone_steps = 0
+        self._steps = 0
 
     # ----------------------------------------------------------------- construction
     def _configure_engine(self) -> None:
@@ -400,6 +420,7 @@ class JengaWorld:
         JengaError
             If ``new`` names a block in the tower.
         """
+        self.thaw()
         body = self._check_block(old)
         parse_block_name(new)
         if new in self.present:
@@ -546,6 +567,7 @@ class JengaWorld:
 
     def restore_state(self, state: WorldState) -> None:
         """Return to a snapshot taken by :meth:`save_state` of this world."""
+        self.thaw()
         if set(state.bodies) != set(self.block_ids):
             raise JengaError("that state was saved from a different tower")
         for name in set(self.block_ids) - state.present:
@@ -571,13 +593,163 @@ class JengaWorld:
         if not (math.isfinite(seconds) and seconds >= 0):
             raise JengaError(f"cannot step for {seconds!r} s")
         steps = round(seconds / self.physics.time_step_s)
-        for i in range(steps):
+        for _ in range(steps):
             for hook in self.step_hooks:
                 hook()
             self.client.stepSimulation()
             self.time_s += self.physics.time_step_s
-            if i % 16 == 15 or i == steps - 1:
+            if self._frozen:
+                self.frozen_s += self.physics.time_step_s
+                if self._frozen_touched():
+                    self.thaw()
+            elif self._alone_depth:
+                self._alone_steps += 1
+                if self._alone_steps % 8 == 0:
+                    self._freeze_if_at_rest()
+            # Every 0.1 s at 480 Hz: a diverging solver is caught long before it matters, and
+            # checking every block more often cost a tenth of a game's wall time.
+            self._steps += 1
+            if self._steps % 48 == 0:
                 self._check_divergence()
+
+    # ----------------------------------------------------------------- a tower left alone
+    @contextlib.contextmanager
+    def left_alone(self) -> Iterator[None]:
+        """A span in which nothing is meant to touch the tower (an arm's free moves).
+
+        Inside it, once no block that is clear of other bodies (the arm, a held block) has
+        crept more than ``PhysicsConfig.rest_drift_m`` over the last ``rest_window_s``, those
+        blocks (but the ones on the turntable's plate) are frozen: made static, so the solver
+        no longer spends 50 iterations a step on a tower that does not move (a game spent
+        most of its wall time there; a frozen tower's step costs an eighth). A rigid tower at
+        rest with nothing touching it stays at rest, so this changes nothing but the solver's
+        jitter. Anything coming within 2 mm of a frozen block (the arm, a held block) thaws
+        the tower at once, before the next step, and the span's end thaws it; so do the
+        world's own changes (removing, restoring, renaming, pulling a block, restoring a
+        state). Sleeping cannot do this: pybullet's sleeping tower does not wake when a block
+        is taken out (physics-notes.md), and forcing it to sleep saved nothing here.
+
+        Contact forces between frozen blocks are not computed: read them outside the span.
+        """
+        self._alone_depth += 1
+        try:
+            yield
+        finally:
+            self._alone_depth -= 1
+            if not self._alone_depth:
+                self.thaw()
+
+    @property
+    def frozen(self) -> bool:
+        """Whether the tower is frozen at rest (see :meth:`left_alone`)."""
+        return bool(self._frozen)
+
+    def freeze_blocks(self, names: Iterable[str]) -> None:
+        """Make present blocks static now, whatever they are doing, until :meth:`thaw`.
+
+        For a caller that sets these blocks' poses itself every tick (a rigid turn of the
+        turntable), so that the physics between its ticks is wasted on them. Anything
+        within 2 mm of them thaws them, as in :meth:`left_alone`.
+        """
+        c = self.client
+        # Blocks on a body with moving links (the turntable's plate) stay dynamic: static
+        # blocks on the plate left the arm's servos 0.8 mm off their targets (pybullet solves
+        # the two multibodies together), as if held by a spring.
+        moving = [b for b in self.scene_ids.values() if c.getNumJoints(b) > 0]
+        on_moving = self.blocks_near(moving)
+        self._kept |= on_moving
+        for name in names:
+            body = self.block_ids[name]
+            if name in self.present and body not in self._frozen and body not in on_moving:
+                info = c.getDynamicsInfo(body, -1)
+                self._frozen[body] = (info[0], tuple(info[2]))
+                c.changeDynamics(body, -1, mass=0.0)
+
+    def thaw(self) -> None:
+        """Give frozen blocks their masses back (see :meth:`left_alone`); idempotent."""
+        c = self.client
+        for body, (mass, inertia) in self._frozen.items():
+            c.changeDynamics(body, -1, mass=mass, localInertiaDiagonal=inertia)
+            c.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        self._frozen = {}
+        self._kept = set()
+        self._rest_samples.clear()
+
+    def blocks_near(self, bodies: Collection[int], margin_m: float = 0.002) -> set[int]:
+        """Present blocks within ``margin_m`` of ``bodies``.
+
+        Closest points, not contacts: pybullet reports a contact only once the shapes touch,
+        and a frozen block must be thawed before anything does. The broadphase's (inflated)
+        boxes pick the candidates.
+        """
+        c = self.client
+        out = set()
+        for body in bodies:
+            if body not in self._links:
+                self._links[body] = (-1, *range(c.getNumJoints(body)))
+            for link in self._links[body]:
+                lo, hi = c.getAABB(body, link)
+                near = c.getOverlappingObjects(
+                    [v - margin_m for v in lo], [v + margin_m for v in hi]
+                )
+                for other, _ in near or ():
+                    if (
+                        other != body
+                        and other not in out
+                        and self._name_of.get(other) in self.present
+                        and c.getClosestPoints(body, other, margin_m, linkIndexA=link)
+                    ):
+                        out.add(other)
+        return out
+
+    def _frozen_touched(self) -> bool:
+        tower = self._frozen.keys() | self._kept
+        movers = list(self.occluder_ids.values())
+        movers += [self.block_ids[n] for n in self.present if self.block_ids[n] not in tower]
+        return any(b in tower for b in self.blocks_near(movers))
+
+    def _freeze_if_at_rest(self) -> None:
+        names = tuple(sorted(self.present))
+        if names != self._rest_names:
+            self._rest_names = names
+            self._rest_samples.clear()
+        c = self.client
+        pos = np.array([c.getBasePositionAndOrientation(self.block_ids[n])[0] for n in names])
+        samples = self._rest_samples
+        samples.append((self.time_s, pos))
+        window = self.physics.rest_window_s
+        while len(samples) > 1 and self.time_s - samples[1][0] >= window - 1e-9:
+            samples.popleft()
+        if self.time_s - samples[0][0] < window - 1e-9:
+            return
+        # Blocks touching the arm (a held block) stay dynamic; one against the tower means
+        # the tower is not alone.
+        movers = self.blocks_near(self.occluder_ids.values())
+        if self.blocks_near(movers) - movers:
+            return
+        # Creep, not jitter: the shift between the window's two halves' mean positions (a
+        # standing tower's solver rocks its top blocks 50-120 um peak to peak at ~7 Hz).
+        track = np.array([p for _, p in samples])
+        half = len(track) // 2
+        drift = np.linalg.norm(track[half:].mean(axis=0) - track[:half].mean(axis=0), axis=1)
+        still = [
+            (i, self.block_ids[n]) for i, n in enumerate(names) if self.block_ids[n] not in movers
+        ]
+        if not still or max(drift[i] for i, _ in still) >= self.physics.rest_drift_m:
+            return
+        self.freeze_blocks(self._name_of[body] for _, body in still)
+
+    # ----------------------------------------------------------------- time
+    def pass_time(self, seconds: float) -> None:
+        """Advance the clock by ``seconds`` (whole steps) without stepping the physics.
+
+        For spans in which the caller has set every moving body's pose itself (a rigid turn
+        of the turntable with nothing touching the tower): neither the step hooks nor the
+        solver run.
+        """
+        if not (math.isfinite(seconds) and seconds >= 0):
+            raise JengaError(f"cannot pass {seconds!r} s")
+        self.time_s += round(seconds / self.physics.time_step_s) * self.physics.time_step_s
 
     def _check_divergence(self) -> None:
         limit = self.physics.max_speed_mps
@@ -667,6 +839,7 @@ class JengaWorld:
         return verdict
 
     def _park(self, name: str) -> None:
+        self.thaw()
         body = self.block_ids[name]
         c = self.client
         # Collision off, mass zero (static, so gravity cannot accelerate it forever) and far
@@ -679,6 +852,7 @@ class JengaWorld:
         self.present.discard(name)
 
     def _unpark(self, name: str) -> None:
+        self.thaw()
         body = self.block_ids[name]
         d = self.placements[name].dims
         self.client.changeDynamics(
@@ -689,6 +863,7 @@ class JengaWorld:
 
     def remove_block(self, name: str) -> None:
         """Take a block out of the tower instantly (teleported away, reversibly)."""
+        self.thaw()
         self._check_block(name)
         if name not in self.present:
             raise JengaError(f"block {name} was already removed")
@@ -698,6 +873,7 @@ class JengaWorld:
         self, name: str, pose: tuple[Sequence[float], Sequence[float]] | None = None
     ) -> None:
         """Put a removed block back, at ``pose`` or at its built pose."""
+        self.thaw()
         self._check_block(name)
         if name in self.present:
             raise JengaError(f"block {name} is already in the tower")
@@ -774,6 +950,7 @@ class JengaWorld:
             Outcome ``"extracted"``, ``"aborted"`` or ``"failed"`` (the tower fell), the force
             profile, the peak force and the other blocks' largest displacement.
         """
+        self.thaw()
         self._check_block(name)
         if name not in self.present:
             raise JengaError(f"block {name} was already removed")

@@ -1,4 +1,4 @@
-"""Motion-monitor throughput (run on demand: pytest tests/bench -m bench).
+"""Motion-monitor throughput (run on demand: pytest tests/bench -m bench -n 0).
 
 One thread (``cv2.setNumThreads(1)``), 640x480 frames of a rendered push sequence (the
 default 18-level tower, overhead camera). The whole monitor per frame (crop, grey, smoothing,

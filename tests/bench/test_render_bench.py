@@ -1,4 +1,4 @@
-"""Rendering throughput (run on demand: pytest tests/bench -m bench).
+"""Rendering throughput (run on demand: pytest tests/bench -m bench -n 0).
 
 Each size is measured twice in one run: the bare TinyRenderer call and the whole frame
 (renderer, sensor model, depth, labels and ground truth), so their ratio is meaningful on a

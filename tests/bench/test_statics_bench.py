@@ -5,7 +5,7 @@ the timing), so nothing cached on a state carries over between rounds; the timin
 contact geometry, the tower's forces, the re-solve after each of the 54 (or fewer) removals,
 both margins, the integrated margin and the ranked list.
 
-Run with ``pytest tests/bench -m bench``.
+Run with ``pytest tests/bench -m bench -n 0``.
 """
 
 from __future__ import annotations

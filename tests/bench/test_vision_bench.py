@@ -1,4 +1,4 @@
-"""Block pipeline throughput (run on demand: pytest tests/bench -m bench).
+"""Block pipeline throughput (run on demand: pytest tests/bench -m bench -n 0).
 
 Single thread. At each size the whole pipeline and the OpenCV primitives of stages 1-2 plus
 the batched snakes are timed in the same run, on the same frames, so their ratio holds on a

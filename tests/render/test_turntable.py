@@ -66,6 +66,45 @@ def test_a_half_turn_carries_the_tower_rigidly():
         world.close()
 
 
+def test_a_turn_with_nothing_near_the_tower_runs_the_clock_but_not_the_physics():
+    """A rigid turn resets the tower every tick: stepping it between ticks was wasted."""
+    world, table = _world()
+    try:
+        before = {n: world.block_pose(n)[0] for n in world.present}
+        steps: list[int] = []
+        world.step_hooks.append(lambda: steps.append(1))
+        t0 = world.time_s
+        angles, _ = table.profile(0.0, math.pi / 2)
+        table.turn_to(math.pi / 2, settle_s=0.0)
+        assert not steps
+        assert world.time_s - t0 == pytest.approx(len(angles) * table.config.tick_s, abs=1e-6)
+        assert _tower_frame_motion(world, table, before) < 1e-7  # float rounding only
+        # The settle after it is physics again.
+        table.turn_to(0.0, settle_s=0.1)
+        assert len(steps) == round(0.1 / world.physics.time_step_s)
+    finally:
+        world.close()
+
+
+def test_a_turn_with_a_block_held_beside_the_tower_steps_only_what_it_does_not_carry():
+    world, table = _world(levels=3)
+    try:
+        held = "L2S1"
+        others = {n: world.block_pose(n)[0] for n in world.present if n != held}
+        steps: list[int] = []
+        world.step_hooks.append(lambda: steps.append(1))
+        table.turn_to(0.5, exclude=(held,), settle_s=0.0)
+        assert steps  # the held block is simulated
+        assert not world.frozen  # and the tower is given back its masses
+        motion = max(
+            float(np.linalg.norm(rotate_z(-0.5) @ world.block_pose(n)[0] - p))
+            for n, p in others.items()
+        )
+        assert motion < 1e-7
+    finally:
+        world.close()
+
+
 def test_the_physics_drive_lets_friction_carry_the_tower_and_it_creeps():
     """The negative control for the rigid drive: friction alone twists the levels."""
     world, table = _world(drive="physics")

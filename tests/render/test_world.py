@@ -15,6 +15,7 @@ import pytest
 
 from jenga_vision.errors import ImpossibleTowerError, JengaError
 from jenga_vision.tower import DispersionConfig, TowerSpec, full_occupancy
+from render.physics_client import pybullet
 from render.world import (
     CollapseCriteria,
     JengaWorld,
@@ -412,6 +413,85 @@ def test_watch_does_not_judge_an_excluded_block():
         assert world.watch(0.2).collapsed
         verdict = world.watch(0.2, exclude=(top,))
         assert not verdict.collapsed and verdict.worst_block is None
+
+
+# ----------------------------------------------------------------------------- left alone
+def test_a_tower_left_alone_at_rest_freezes_and_thaws_with_its_masses_back():
+    with _world(MEDIUM) as world:
+        world.settle(0.5)
+        masses = {b: world.client.getDynamicsInfo(b, -1)[:3] for b in world.block_ids.values()}
+        before = world.block_poses()
+        with world.left_alone():
+            world.step(1.0)
+            assert world.frozen
+            # Static: the solver no longer moves them at all.
+            frozen_at = world.block_poses()
+            world.step(0.2)
+            assert all(
+                np.array_equal(world.block_poses()[n][0], frozen_at[n][0]) for n in frozen_at
+            )
+        assert not world.frozen
+        assert 0.5 < world.frozen_s < 0.95
+        for body, info in masses.items():
+            assert world.client.getDynamicsInfo(body, -1)[:3] == info
+        # It froze where it rested: within the solver's jitter of where it stood.
+        moved = max(np.linalg.norm(world.block_poses()[n][0] - before[n][0]) for n in before)
+        assert moved < 5e-5
+        # And the thawed tower is a tower again: a legal removal stands, an illegal one falls.
+        world.remove_block("L3S0")
+        assert not world.watch(0.5, stop_at_rest=False).collapsed
+        world.remove_block("L3S1")
+        assert world.watch(0.5).collapsed
+
+
+def test_a_removal_while_frozen_thaws_the_tower_and_it_falls():
+    """Sleeping's trap (physics-notes.md): a frozen tower must still react to a removal."""
+    with _world(SMALL) as world:
+        world.settle(0.5)
+        with world.left_alone():
+            world.step(0.5)
+            assert world.frozen
+            world.remove_block("L2S1")
+            world.remove_block("L2S0")
+            assert not world.frozen
+            verdict = world.watch(0.5)
+        assert verdict.collapsed and verdict.watched_s < 0.2
+
+
+def test_a_moving_tower_is_not_frozen():
+    with _world(SMALL) as world:
+        world.settle(0.5)
+        world.remove_block("L2S1")
+        world.remove_block("L2S0")
+        with world.left_alone():
+            world.step(0.5)
+            assert not world.frozen
+        assert _max_motion(world)[0] > 0.02
+
+
+def test_a_body_coming_near_a_frozen_tower_thaws_it_before_it_touches():
+    with _world(SMALL) as world:
+        world.settle(0.5)
+        pos, _ = world.block_pose("L2S1")  # its end faces -y: slots lie along y on even levels
+        half_y = world.placements["L2S1"].dims.length_m / 2
+        c = world.client
+        # A solid cube driven toward the block's end, 0.1 mm a step (an arm's fingertip).
+        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[0.005] * 3)
+        start = [pos[0], pos[1] - half_y - 0.02, pos[2]]
+        probe = c.createMultiBody(0.0, shape, -1, start)
+        world.add_body("probe", probe, occluder=True)
+        with world.left_alone():
+            world.step(0.5)
+            assert world.frozen
+            gap_at_thaw = None
+            for k in range(200):
+                y = start[1] + 1e-4 * k
+                c.resetBasePositionAndOrientation(probe, [pos[0], y, pos[2]], [0, 0, 0, 1])
+                world.step(world.physics.time_step_s)
+                if not world.frozen:
+                    gap_at_thaw = (pos[1] - half_y) - (y + 0.005)
+                    break
+        assert gap_at_thaw is not None and 0 < gap_at_thaw <= 0.0021
 
 
 # ----------------------------------------------------------------------------- divergence
