@@ -273,10 +273,7 @@ class Turntable:
 
     def _untouched(self, carried: dict) -> bool:
         """Whether nothing but the carried blocks is within 2 mm of them (an arm, a held block)."""
-        w = self.world
-        others = list(w.occluder_ids.values())
-        others += [b for n, b in w.block_ids.items() if n in w.present and b not in carried]
-        return not (w.blocks_near(others) & set(carried))
+        return not self.world.touched_from_outside(set(carried))
 
     def _tower_frame_poses(
         self, angle: float, exclude: Collection[str] = ()

@@ -702,11 +702,18 @@ class JengaWorld:
                         out.add(other)
         return out
 
-    def _frozen_touched(self) -> bool:
-        tower = self._frozen.keys() | self._kept
+    def touched_from_outside(self, group: Collection[int], margin_m: float = 0.002) -> bool:
+        """Whether something outside ``group`` comes within ``margin_m`` of its blocks.
+
+        Something: an occluder (the arm) or a present block not in ``group`` (a held one);
+        the distances are :meth:`blocks_near`'s.
+        """
         movers = list(self.occluder_ids.values())
-        movers += [self.block_ids[n] for n in self.present if self.block_ids[n] not in tower]
-        return any(b in tower for b in self.blocks_near(movers))
+        movers += [self.block_ids[n] for n in self.present if self.block_ids[n] not in group]
+        return bool(self.blocks_near(movers, margin_m) & set(group))
+
+    def _frozen_touched(self) -> bool:
+        return self.touched_from_outside(self._frozen.keys() | self._kept)
 
     def _freeze_if_at_rest(self) -> None:
         names = tuple(sorted(self.present))
@@ -863,7 +870,6 @@ class JengaWorld:
 
     def remove_block(self, name: str) -> None:
         """Take a block out of the tower instantly (teleported away, reversibly)."""
-        self.thaw()
         self._check_block(name)
         if name not in self.present:
             raise JengaError(f"block {name} was already removed")
@@ -873,7 +879,6 @@ class JengaWorld:
         self, name: str, pose: tuple[Sequence[float], Sequence[float]] | None = None
     ) -> None:
         """Put a removed block back, at ``pose`` or at its built pose."""
-        self.thaw()
         self._check_block(name)
         if name in self.present:
             raise JengaError(f"block {name} is already in the tower")
