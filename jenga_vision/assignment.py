@@ -35,7 +35,9 @@ __all__ = [
     "LevelAssigner",
     "Occupancy",
     "cell_candidates",
-    "cue_scores",
+    "cue_inputs",
+    "cue_terms",
+    "curve_terms",
     "decide_occupancy",
     "hole_log_odds",
 ]
@@ -45,42 +47,65 @@ STABLE_PATTERNS = ((1, 1, 1), (1, 1, 0), (0, 1, 1), (1, 0, 1), (0, 1, 0))
 _ALL_PATTERNS = tuple((a, b, c) for a in (0, 1) for b in (0, 1) for c in (0, 1) if a or b or c)
 
 
+# The cues of the hole model, in the order of AssignmentConfig.curves.
+CUES = (
+    "partition_r2",
+    "background_step",
+    "wall_error",
+    "wall_grain_deg",
+    "wall_coherence",
+    "interior_error",
+)
+
+# Fitted on the development sets (python -m jenga_vision.cue_fit datasets/generated/dev/*):
+# per cue, knots (the 2-98 % quantiles of the cue there) and the log-odds at each knot.
+DEFAULT_CURVES = (
+    (
+        (0.0013, 0.022, 0.0576, 0.1497, 0.744, 0.9169),
+        (-2.612, -2.589, -2.085, -0.241, 5.745, 3.774),
+    ),
+    ((0.0, 0.0164, 0.1942, 0.4013, 0.619, 1.2111), (5.953, 5.195, -4.914, -2.477, -2.88, -1.812)),
+    (
+        (0.0075, 0.046, 0.1539, 0.2924, 0.4636, 0.9573),
+        (2.467, 0.845, -0.896, -0.643, -1.853, -0.771),
+    ),
+    (
+        (0.3332, 5.5879, 24.6814, 45.5519, 65.8474, 88.0682),
+        (1.663, 1.36, 0.219, -0.477, -1.137, -2.479),
+    ),
+    (
+        (0.0721, 0.309, 0.4789, 0.6451, 0.8017, 0.9546),
+        (-1.195, -1.159, -0.574, -0.202, 1.269, 1.011),
+    ),
+    (
+        (0.0077, 0.0676, 0.1793, 0.2762, 0.4028, 0.7969),
+        (4.226, 0.893, -1.126, -1.412, -0.933, -0.963),
+    ),
+)
+
+
 @dataclass(frozen=True)
 class AssignmentConfig:
     """How the evidence turns into log-odds of a hole, and the priors of the choice.
 
-    Each cue gives a score (positive: a hole) that is linear in its measurement between two
-    anchors and clipped (0 where the cue does not apply). A cell's log-odds are a weighted sum
-    of the scores, less ``candidate_weight`` where a candidate was found in it, plus
-    ``hole_bias``: a logistic model of the cues, whose weights were fitted on the development
-    sets (``datasets/eval/make_dev_sets.sh``; :mod:`jenga_vision.cue_fit`), never on the
-    evaluation sets. With ``combine="max"`` the log-odds are the strongest cue's score less
-    ``candidate_weight`` (one cue alone decides; the weights are then unused).
+    A cell's log-odds of a hole are an additive logistic model: ``hole_bias``, plus for each
+    cue of :data:`CUES` that applies to the cell a response curve of its measurement
+    (piecewise linear between knots, flat beyond the end knots), less ``candidate_weight``
+    where a candidate was found in the cell. The curves and constants are fitted on the
+    development sets (``datasets/eval/make_dev_sets.sh``; :mod:`jenga_vision.cue_fit`), never
+    on the evaluation sets; a cue that does not apply adds nothing.
 
     Parameters
     ----------
-    r2_hole, r2_scale : float
-        ``partition_r2`` above ``r2_hole`` speaks for a hole, per ``r2_scale``.
-    background_hole, background_scale : float
-        ``background_step`` below ``background_hole`` speaks for a hole.
-    wall_hole, wall_scale : float
-        ``wall_error`` below ``wall_hole`` speaks for a hole.
-    grain_hole_deg, grain_scale_deg, grain_weight : float
-        ``wall_grain_deg`` below ``grain_hole_deg`` speaks for a hole (weighted by coherence).
-    grain_penalty : float
-        Most the grain cue can speak against a hole (a wall's grain can be hidden by shade).
-    interior_hole, interior_scale : float
-        ``interior_error`` below ``interior_hole`` speaks for a hole.
-    coherence_floor, coherence_full : float
-        Wall coherence at which the grain cue starts to count, and counts fully.
-    clip : float
-        Largest magnitude of one cue's score.
-    combine : str
-        ``"sum"`` (the logistic model) or ``"max"``.
-    r2_weight, background_weight, wall_weight, interior_weight : float
-        Weights of the cues' scores in the sum.
+    r2_min_minor : float
+        ``partition_r2`` applies only where at least this share of the cell lies outside the
+        hole partition's largest region (``HoleEvidence.partition_minor``): a hole that would
+        show one surface gives the cue nothing to explain.
+    curves : tuple
+        Per cue of :data:`CUES`, ``(knots, log_odds)``: two equal-length tuples, the knots
+        increasing.
     hole_bias : float
-        The sum's constant.
+        The model's constant.
     candidate_weight : float
         Log-odds against a hole where a candidate was found.
     present_prior : float
@@ -89,38 +114,27 @@ class AssignmentConfig:
         Extra log-odds for a full top level (blocks are removed below it).
     """
 
-    r2_hole: float = 0.4
-    r2_scale: float = 0.08
-    background_hole: float = 0.06
-    background_scale: float = 0.01
-    wall_hole: float = 0.05
-    wall_scale: float = 0.015
-    grain_hole_deg: float = 15.0
-    grain_scale_deg: float = 7.5
-    grain_weight: float = 1.5
-    grain_penalty: float = 1.0
-    interior_hole: float = 0.03
-    interior_scale: float = 0.005
-    coherence_floor: float = 0.15
-    coherence_full: float = 0.5
-    clip: float = 4.0
-    combine: str = "sum"
-    r2_weight: float = 1.263
-    background_weight: float = 1.465
-    wall_weight: float = 1.008
-    interior_weight: float = 0.593
-    hole_bias: float = 5.493
-    candidate_weight: float = 2.517
+    r2_min_minor: float = 0.05
+    curves: tuple = DEFAULT_CURVES
+    hole_bias: float = -1.384
+    candidate_weight: float = 1.682
     present_prior: float = 0.25
     top_full_prior: float = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("r2_scale", "background_scale", "wall_scale", "grain_scale_deg", "clip"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise JengaError(f"{name} must be positive, got {value!r}")
-        if self.combine not in ("sum", "max"):
-            raise JengaError(f"combine must be 'sum' or 'max', got {self.combine!r}")
+        if len(self.curves) != len(CUES):
+            raise JengaError(f"curves needs one (knots, log_odds) pair per cue of {CUES}")
+        for name, curve in zip(CUES, self.curves, strict=True):
+            knots, values = (np.asarray(c, dtype=np.float64) for c in curve)
+            if knots.ndim != 1 or knots.shape != values.shape or len(knots) < 2:
+                raise JengaError(f"the curve of {name} needs two equal-length lists of knots")
+            if not (np.all(np.isfinite(knots)) and np.all(np.isfinite(values))):
+                raise JengaError(f"the curve of {name} holds a non-finite number")
+            if np.any(np.diff(knots) < 0):
+                raise JengaError(f"the knots of {name}'s curve must increase")
+        for name in ("hole_bias", "candidate_weight", "present_prior", "top_full_prior"):
+            if not math.isfinite(getattr(self, name)):
+                raise JengaError(f"{name} must be finite, got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,37 +167,41 @@ def cell_candidates(cand_cell: np.ndarray, n_cells: int) -> np.ndarray:
     return has
 
 
-def _score(x: np.ndarray, anchor: float, scale: float, clip: float, below: bool) -> np.ndarray:
-    s = (anchor - x) / scale if below else (x - anchor) / scale
-    return np.clip(np.nan_to_num(s, nan=-np.inf), -clip, clip)
-
-
-CUES = ("partition_r2", "background_step", "wall_error", "interior_error")
-
-
-def cue_scores(
+def cue_inputs(
     evidence: HoleEvidence, config: AssignmentConfig = AssignmentConfig()
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Each cue's clipped score per cell (positive: a hole), and where the cue applies.
+    """Each cue's measurement per cell, and where the cue applies.
 
     Returns
     -------
-    scores, applies : numpy.ndarray, shape (4, n)
-        In the order of :data:`CUES`; a score is ``-clip`` where its cue does not apply.
+    values, applies : numpy.ndarray, shape (len(CUES), n)
+        In the order of :data:`CUES`; values are NaN where a cue does not apply.
     """
-    c = config
-    r2 = _score(evidence.partition_r2, c.r2_hole, c.r2_scale, c.clip, below=False)
-    bg = _score(evidence.background_step, c.background_hole, c.background_scale, c.clip, True)
-    colour = _score(evidence.wall_error, c.wall_hole, c.wall_scale, c.clip, below=True)
-    grain = _score(evidence.wall_grain_deg, c.grain_hole_deg, c.grain_scale_deg, c.clip, True)
-    coh = np.nan_to_num(evidence.wall_coherence, nan=0.0)
-    weight = np.clip((coh - c.coherence_floor) / (c.coherence_full - c.coherence_floor), 0, 1)
-    grain = np.maximum(np.where(np.isfinite(grain), grain, 0.0), -c.grain_penalty) * weight
-    wall = np.where(np.isfinite(evidence.wall_error), colour + c.grain_weight * grain, -np.inf)
-    wall = np.clip(wall, -c.clip, c.clip)
-    interior = _score(evidence.interior_error, c.interior_hole, c.interior_scale, c.clip, True)
-    applies = np.stack([np.isfinite(getattr(evidence, name)) for name in CUES])
-    return np.stack([r2, bg, wall, interior]), applies
+    values = np.stack([np.asarray(getattr(evidence, name), dtype=np.float64) for name in CUES])
+    applies = np.isfinite(values)
+    if evidence.partition_minor is not None:
+        applies[0] &= np.nan_to_num(evidence.partition_minor, nan=0.0) >= config.r2_min_minor
+    return np.where(applies, values, np.nan), applies
+
+
+def cue_terms(evidence: HoleEvidence, config: AssignmentConfig = AssignmentConfig()) -> np.ndarray:
+    """Each cue's log-odds term per cell (its response curve; 0 where it does not apply).
+
+    Returns
+    -------
+    numpy.ndarray, shape (len(CUES), n)
+    """
+    values, applies = cue_inputs(evidence, config)
+    return curve_terms(values, applies, config.curves)
+
+
+def curve_terms(values: np.ndarray, applies: np.ndarray, curves: tuple) -> np.ndarray:
+    """The response curves at ``values`` (shape (len(CUES), n)), 0 where a cue does not apply."""
+    out = np.zeros(values.shape, dtype=np.float64)
+    for k, (knots, log_odds) in enumerate(curves):
+        a = applies[k]
+        out[k, a] = np.interp(values[k, a], knots, log_odds)
+    return out
 
 
 def hole_log_odds(
@@ -191,13 +209,7 @@ def hole_log_odds(
 ) -> np.ndarray:
     """Log-odds that each cell is a hole (NaN for cells without a visible face)."""
     c = config
-    cues, applies = cue_scores(evidence, c)
-    if c.combine == "max":
-        score = np.max(cues, axis=0)
-    else:
-        # A cue that does not apply adds nothing.
-        w = np.array([c.r2_weight, c.background_weight, c.wall_weight, c.interior_weight])
-        score = c.hole_bias + np.sum(w[:, None] * np.where(applies, cues, 0.0), axis=0)
+    score = c.hole_bias + cue_terms(evidence, c).sum(axis=0)
     score = score - c.candidate_weight * np.asarray(has_candidate, dtype=np.float64)
     return np.where(np.isnan(evidence.partition_r2), np.nan, score)
 

@@ -1,15 +1,18 @@
-"""Fitting the hole cues' weights (:class:`~jenga_vision.assignment.AssignmentConfig`).
+"""Fitting the hole model (:class:`~jenga_vision.assignment.AssignmentConfig`).
 
-A cell's hole log-odds are a logistic model of its cues' scores
-(:func:`~jenga_vision.assignment.cue_scores`) and of whether a candidate was found in it. This
-module gathers those inputs with the truth from rendered image sets and fits the model's
-weights by L2-regularised maximum likelihood (scipy's L-BFGS). Fit on the development sets
-(``bash datasets/eval/make_dev_sets.sh``), never on the evaluation sets::
+A cell's hole log-odds are an additive logistic model of its cues
+(:func:`~jenga_vision.assignment.cue_inputs`) and of whether a candidate was found in it: each
+cue's term is a response curve, piecewise linear between knots at quantiles of the cue. This
+module gathers those inputs with the truth from rendered image sets and fits the curves (the
+log-odds at the knots) and the constants by L2-regularised maximum likelihood (scipy's
+L-BFGS). Fit on the development sets (``bash datasets/eval/make_dev_sets.sh``), never on the
+evaluation sets::
 
     python -m jenga_vision.cue_fit datasets/generated/dev/*
 
-prints the weights as :class:`AssignmentConfig` fields, and the per-cell errors of the fitted
-model and of the current defaults on the sets given (``--check SET...`` for others).
+prints the model as :class:`AssignmentConfig` fields, the leave-one-set-out errors on the fit
+sets, and the per-cell errors of the fitted model and of the current defaults (``--check
+SET...`` for other sets); ``--plot FILE.png`` draws the fitted curves.
 Sequences with an occluder are skipped: a covered cell's cues do not describe its slot.
 """
 
@@ -17,21 +20,19 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import minimize
 from tqdm import tqdm
 
-from jenga_vision.assignment import CUES, AssignmentConfig, cue_scores
+from jenga_vision.assignment import CUES, AssignmentConfig, cue_inputs, curve_terms
 from jenga_vision.errors import JengaError
 from jenga_vision.pipeline import BlockPipeline, PipelineConfig
 from jenga_vision.runner import load_manifest_lenient, read_image
 
-__all__ = ["CueTable", "cue_table", "fit_cue_weights", "log_odds_of", "main"]
-
-WEIGHT_FIELDS = ("r2_weight", "background_weight", "wall_weight", "interior_weight")
+__all__ = ["CueTable", "cue_table", "fit_cue_curves", "log_odds_of", "main"]
 
 
 @dataclass(frozen=True)
@@ -40,8 +41,8 @@ class CueTable:
 
     Attributes
     ----------
-    scores : numpy.ndarray, shape (n, 4)
-        The cues' scores, 0 where a cue does not apply (it then adds nothing).
+    values : numpy.ndarray, shape (n, len(CUES))
+        The cues' measurements, NaN where a cue does not apply.
     has_candidate : numpy.ndarray of bool, shape (n,)
     hole : numpy.ndarray of bool, shape (n,)
         The truth.
@@ -49,14 +50,16 @@ class CueTable:
         Which image set each row came from.
     """
 
-    scores: np.ndarray
+    values: np.ndarray
     has_candidate: np.ndarray
     hole: np.ndarray
     group: np.ndarray
 
-    def design(self) -> np.ndarray:
-        """The design matrix: the four scores, then the candidate indicator."""
-        return np.column_stack([self.scores, self.has_candidate.astype(np.float64)])
+    def subset(self, rows: np.ndarray) -> CueTable:
+        """The rows selected by ``rows`` (a boolean mask or indices)."""
+        return CueTable(
+            self.values[rows], self.has_candidate[rows], self.hole[rows], self.group[rows]
+        )
 
 
 def cue_table(
@@ -70,7 +73,7 @@ def cue_table(
         If no set holds a frame with truth.
     """
     cfg = config or PipelineConfig()
-    rows_s, rows_h, rows_t, rows_g = [], [], [], []
+    rows_v, rows_h, rows_t, rows_g = [], [], [], []
     for g, folder in enumerate(sets):
         manifest, errors, base = load_manifest_lenient(folder)
         frames = manifest["frames"]
@@ -89,39 +92,74 @@ def cue_table(
             dbg = res.debug
             assert dbg is not None and dbg.evidence is not None
             cells = dbg.cells
-            scores, applies = cue_scores(dbg.evidence, cfg.assignment)
-            scores = np.where(applies, scores, 0.0).T
+            values, _ = cue_inputs(dbg.evidence, cfg.assignment)
+            seen = np.isfinite(dbg.evidence.partition_r2)
             occ = truth["occupancy"]
             for i in range(len(cells)):
                 lv, sl = int(cells.level[i]), int(cells.slot[i])
-                if cells.recessed[i] or not applies[0, i] or lv >= len(occ):
+                if cells.recessed[i] or not seen[i] or lv >= len(occ):
                     continue
                 if occ[lv][sl] is None:
                     continue
-                rows_s.append(scores[i])
+                rows_v.append(values[:, i])
                 rows_h.append(bool(dbg.has_candidate[i]))
                 rows_t.append(occ[lv][sl] == 0)
                 rows_g.append(g)
-    if not rows_s:
+    if not rows_v:
         raise JengaError("no frame with truth in the sets given (occluder sets are skipped)")
     return CueTable(
-        np.array(rows_s), np.array(rows_h), np.array(rows_t), np.array(rows_g, dtype=np.int64)
+        np.array(rows_v, dtype=np.float64).reshape(-1, len(CUES)),
+        np.array(rows_h, dtype=bool),
+        np.array(rows_t, dtype=bool),
+        np.array(rows_g, dtype=np.int64),
     )
 
 
-def fit_cue_weights(table: CueTable, *, l2: float = 0.01) -> dict[str, float]:
-    """Maximum-likelihood weights of the logistic hole model (L2 on all but the constant).
+def _design(table: CueTable, knots: list[np.ndarray]) -> np.ndarray:
+    """Hat functions of each cue at its knots (0 where it does not apply), candidate, 1."""
+    cols = []
+    for k, kn in enumerate(knots):
+        x = table.values[:, k]
+        ok = np.isfinite(x)
+        for j in range(len(kn)):
+            unit = np.zeros(len(kn))
+            unit[j] = 1.0
+            cols.append(np.where(ok, np.interp(np.nan_to_num(x), kn, unit), 0.0))
+    cols.append(table.has_candidate.astype(np.float64))
+    cols.append(np.ones(len(table.hole)))
+    return np.column_stack(cols)
+
+
+def fit_cue_curves(table: CueTable, *, n_knots: int = 6, l2: float = 0.3) -> dict:
+    """Maximum-likelihood response curves of the additive hole model (L2 on all but the bias).
+
+    Knots lie at the 2-98 % quantiles of each cue over the rows where it applies.
 
     Returns
     -------
     dict
-        :class:`AssignmentConfig` fields: the four cue weights, ``candidate_weight`` (the
-        log-odds a candidate takes off) and ``hole_bias``.
+        :class:`AssignmentConfig` fields: ``curves``, ``candidate_weight`` (the log-odds a
+        candidate takes off) and ``hole_bias``.
+
+    Raises
+    ------
+    JengaError
+        If the table holds one class only, or a cue never applies.
     """
-    X = np.column_stack([table.design(), np.ones(len(table.hole))])
     y = table.hole.astype(np.float64)
-    if y.min() == y.max():
+    if len(y) == 0 or y.min() == y.max():
         raise JengaError("the table holds only holes or only blocks: nothing to fit")
+    knots = []
+    for k, name in enumerate(CUES):
+        x = table.values[:, k]
+        x = x[np.isfinite(x)]
+        if len(x) < n_knots:
+            raise JengaError(f"the cue {name} applies to too few cells to fit its curve")
+        kn = np.unique(np.round(np.quantile(x, np.linspace(0.02, 0.98, n_knots)), 4))
+        if len(kn) < 2:
+            kn = np.array([kn[0], kn[0] + 1.0])
+        knots.append(kn)
+    X = _design(table, knots)
     reg = np.r_[np.ones(X.shape[1] - 1), 0.0] * l2
 
     def loss(w: np.ndarray) -> tuple[float, np.ndarray]:
@@ -131,47 +169,92 @@ def fit_cue_weights(table: CueTable, *, l2: float = 0.01) -> dict[str, float]:
         return nll + float(np.sum(reg * w * w)), grad + 2 * reg * w
 
     w = minimize(loss, np.zeros(X.shape[1]), jac=True, method="L-BFGS-B").x
-    out = {name: float(w[k]) for k, name in enumerate(WEIGHT_FIELDS)}
-    out["candidate_weight"] = float(-w[4])
-    out["hole_bias"] = float(w[5])
-    return out
+    curves, at = [], 0
+    for kn in knots:
+        curves.append((tuple(float(v) for v in kn), tuple(float(v) for v in w[at : at + len(kn)])))
+        at += len(kn)
+    return {
+        "curves": tuple(curves),
+        "candidate_weight": float(-w[at]),
+        "hole_bias": float(w[at + 1]),
+    }
 
 
 def log_odds_of(table: CueTable, config: AssignmentConfig) -> np.ndarray:
     """The hole log-odds ``config`` gives the table's rows (as ``hole_log_odds`` would)."""
-    s = table.scores
-    if config.combine == "max":
-        score = np.max(np.where(s == 0.0, -config.clip, s), axis=1)
-    else:
-        w = np.array([getattr(config, f) for f in WEIGHT_FIELDS])
-        score = config.hole_bias + s @ w
-    return score - config.candidate_weight * table.has_candidate
+    v = table.values.T
+    terms = curve_terms(v, np.isfinite(v), config.curves)
+    return config.hole_bias + terms.sum(axis=0) - config.candidate_weight * table.has_candidate
+
+
+def _rounded(fit: dict) -> dict:
+    curves = tuple(
+        (tuple(round(x, 4) for x in kn), tuple(round(x, 3) for x in lo)) for kn, lo in fit["curves"]
+    )
+    return {
+        "curves": curves,
+        "candidate_weight": round(fit["candidate_weight"], 3),
+        "hole_bias": round(fit["hole_bias"], 3),
+    }
+
+
+def _plot(config: AssignmentConfig, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(11, 6), constrained_layout=True)
+    for ax, name, (kn, lo) in zip(axes.ravel(), CUES, config.curves, strict=True):
+        ax.plot(kn, lo, "o-")
+        ax.axhline(0.0, color="grey", lw=0.5)
+        ax.set_title(name)
+        ax.set_ylabel("log-odds of a hole")
+    fig.suptitle(
+        f"hole model: bias {config.hole_bias:+.2f}, a candidate {-config.candidate_weight:+.2f}"
+    )
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m jenga_vision.cue_fit SET... [--check SET...]``."""
+    """``python -m jenga_vision.cue_fit SET... [--check SET...] [--plot FILE]``."""
     ap = argparse.ArgumentParser(prog="python -m jenga_vision.cue_fit", description=__doc__)
     ap.add_argument("sets", nargs="+", help="image sets with truth to fit on")
     ap.add_argument("--check", nargs="*", default=[], help="image sets to report errors on")
-    ap.add_argument("--l2", type=float, default=0.01)
+    ap.add_argument("--l2", type=float, default=0.3)
+    ap.add_argument("--knots", type=int, default=6)
+    ap.add_argument("--plot", help="draw the fitted curves into this PNG")
     args = ap.parse_args(argv)
     try:
         train = cue_table(args.sets, progress=True)
-        weights = fit_cue_weights(train, l2=args.l2)
+        fit = _rounded(fit_cue_curves(train, n_knots=args.knots, l2=args.l2))
         check = cue_table(args.check, progress=True) if args.check else None
+        held_out = 0
+        for g in np.unique(train.group):
+            rest = train.subset(train.group != g)
+            one = train.subset(train.group == g)
+            part = fit_cue_curves(rest, n_knots=args.knots, l2=args.l2)
+            cfg = replace(AssignmentConfig(), **part)
+            held_out += int(np.sum((log_odds_of(one, cfg) > 0) != one.hole))
     except JengaError as exc:
         print(f"cue_fit: {exc}", file=sys.stderr)
         return 2
     print(f"fitted on {len(train.hole)} cells ({int(train.hole.sum())} holes); cues {CUES}")
-    for k, v in weights.items():
-        print(f"    {k}: float = {v:.3f}")
-    fitted = AssignmentConfig(**{k: round(v, 3) for k, v in weights.items()})
+    print(f"    curves: tuple = {fit['curves']!r}")
+    print(f"    hole_bias: float = {fit['hole_bias']}")
+    print(f"    candidate_weight: float = {fit['candidate_weight']}")
+    print(f"fit sets, each left out of the fit in turn: cells on the wrong side: {held_out}")
+    fitted = replace(AssignmentConfig(), **fit)
     for name, table in (("fit sets", train), ("check sets", check)):
         if table is None:
             continue
         for label, cfg in (("fitted", fitted), ("defaults", AssignmentConfig())):
             wrong = int(np.sum((log_odds_of(table, cfg) > 0) != table.hole))
             print(f"{name}: {label} model, cells on the wrong side: {wrong} of {len(table.hole)}")
+    if args.plot:
+        _plot(fitted, args.plot)
+        print(f"curves drawn in {args.plot}")
     return 0
 
 

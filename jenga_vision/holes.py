@@ -201,49 +201,52 @@ def trace_hole_rays(
         return np.zeros(0, dtype=np.int64)
     if not (C[2] < 0):
         raise JengaError("the camera must be in front of the face")
-    su = (F[:, 0] - C[0]) / -C[2]
-    sv = (F[:, 1] - C[1]) / -C[2]
+    fu, fv = F[:, 0], F[:, 1]
+    su = (fu - C[0]) / -C[2]
+    sv = (fv - C[1]) / -C[2]
     mid = width_mm / 2.0
     bounds = np.array([0.0, mid - pitch_mm / 2, mid + pitch_mm / 2, width_mm])
-    even = level % 2 == 0
-    # The hole's box: even levels one slot wide and the full depth; odd levels (their front
-    # slot) the full width and one slot deep.
-    u_lo = np.where(even, bounds[np.clip(slot, 0, 2)], 0.0)
-    u_hi = np.where(even, bounds[np.clip(slot, 0, 2) + 1], width_mm)
-    d_hi = np.where(even, width_mm, bounds[1])
+    # The hole's box per block (level * 3 + slot): even levels one slot wide and the full
+    # depth; odd levels (their front slot) the full width and one slot deep.
+    blk_level = np.repeat(np.arange(levels), 3)
+    blk_slot = np.tile(np.arange(3), levels)
+    blk_even = blk_level % 2 == 0
+    blk_ulo = np.where(blk_even, bounds[blk_slot], 0.0)
+    blk_uhi = np.where(blk_even, bounds[blk_slot + 1], width_mm)
+    blk_dhi = np.where(blk_even, width_mm, bounds[1])
+    block = level * 3 + np.clip(slot, 0, 2)
+    even = blk_even[block]
+    d_hi = blk_dhi[block]
+    pos_u = su > 0
+    pos_v = sv > 0
     v_lo = level * level_height_mm
-    v_hi = v_lo + level_height_mm
     with np.errstate(divide="ignore", invalid="ignore"):
-        t_u = np.where(
-            su > 0, (u_hi - F[:, 0]) / su, np.where(su < 0, (u_lo - F[:, 0]) / su, np.inf)
-        )
-        t_v = np.where(
-            sv > 0, (v_hi - F[:, 1]) / sv, np.where(sv < 0, (v_lo - F[:, 1]) / sv, np.inf)
-        )
-    t_u = np.maximum(t_u, 0.0)
-    t_v = np.maximum(t_v, 0.0)
+        t_u = (np.where(pos_u, blk_uhi[block], blk_ulo[block]) - fu) / su
+        t_v = (np.where(pos_v, v_lo + level_height_mm, v_lo) - fv) / sv
+    t_u = np.where(su != 0, np.maximum(t_u, 0.0), np.inf)
+    t_v = np.where(sv != 0, np.maximum(t_v, 0.0), np.inf)
     t = np.minimum(np.minimum(t_u, t_v), d_hi)
     via_u = (t_u <= t_v) & (t_u <= d_hi)
     via_v = ~via_u & (t_v <= d_hi)
-    u_e = F[:, 0] + su * t
-    label = np.full(len(F), -1, dtype=np.int64)
+    u_e = fu + su * t
     # Through a side wall: a neighbour of the same (even) level, unless it is the tower's edge.
-    nb = slot + np.where(su > 0, 1, -1)
+    nb = np.where(pos_u, slot + 1, slot - 1)
     side = via_u & even & (nb >= 0) & (nb <= 2)
-    label[side] = (level[side] * 3 + nb[side]) * 3 + FACE_SIDE
     # Through the floor (or the ceiling): the block below (above) where the ray crosses.
-    nl = level + np.where(sv > 0, 1, -1)
-    vert = via_v & (nl >= 0) & (nl < levels)
+    nl = np.where(pos_v, level + 1, level - 1)
     along = np.where(nl % 2 == 0, u_e, t)
     ns = np.clip(np.floor((along - (mid - 1.5 * pitch_mm)) / pitch_mm), 0, 2).astype(np.int64)
-    inside = (u_e >= 0) & (u_e <= width_mm) & (t <= width_mm)
-    vert &= inside
-    label[vert] = (nl[vert] * 3 + ns[vert]) * 3 + FACE_TOP
+    vert = via_v & (nl >= 0) & (nl < levels) & (u_e >= 0) & (u_e <= width_mm) & (t <= width_mm)
     # Through the back: an odd level's centre block (recessed front face); an even level's
     # hole opens at the back of the tower.
     back = ~via_u & ~via_v & ~even
-    label[back] = (level[back] * 3 + 1) * 3 + FACE_FRONT
-    return label
+    return np.where(
+        side,
+        (level * 3 + nb) * 3 + FACE_SIDE,
+        np.where(
+            vert, (nl * 3 + ns) * 3 + FACE_TOP, np.where(back, (level * 3 + 1) * 3 + FACE_FRONT, -1)
+        ),
+    )
 
 
 @dataclass(frozen=True)
@@ -332,8 +335,12 @@ class HoleEvidence:
     side_ratio : numpy.ndarray or None
         The side-to-front shading ratio (BGR), where the tower's sides showed it.
     blurred : numpy.ndarray or None
-        The blurred face (float32, colour + 1) the measurements were taken on, when it is at
-        the scale of the face passed in.
+        The blurred face (BGR uint8) the measurements were taken on; the colours measured are
+        its values plus one, so that log-ratios of dark pixels stay finite.
+    partition_minor : numpy.ndarray or None
+        Share of each cell's samples outside the hole partition's largest region (after small
+        regions are merged), in [0, 1): 0 where a hole would show one surface only, and
+        ``partition_r2`` then carries no evidence.
     """
 
     partition_r2: np.ndarray
@@ -345,14 +352,26 @@ class HoleEvidence:
     albedo: np.ndarray
     side_ratio: np.ndarray | None
     blurred: np.ndarray | None = None
+    partition_minor: np.ndarray | None = None
+
+
+def _flat_index(face: FaceFrame, uv_mm: np.ndarray, shape: tuple) -> np.ndarray:
+    """Row-major pixel index of the nearest pixel to each face point (clipped to the image)."""
+    px = face.mm_to_px(uv_mm)
+    h, w = shape[:2]
+    x = np.clip(np.rint(px[:, 0]).astype(np.int64), 0, w - 1)
+    y = np.clip(np.rint(px[:, 1]).astype(np.int64), 0, h - 1)
+    return y * w + x
 
 
 def _sample(image: np.ndarray, face: FaceFrame, uv_mm: np.ndarray) -> np.ndarray:
-    px = face.mm_to_px(uv_mm)
+    return _take(image, _flat_index(face, uv_mm, image.shape))
+
+
+def _take(image: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """The pixels at row-major indices ``flat``, as float64 (one row per index)."""
     h, w = image.shape[:2]
-    x = np.clip(np.rint(px[:, 0]).astype(np.int64), 0, w - 1)
-    y = np.clip(np.rint(px[:, 1]).astype(np.int64), 0, h - 1)
-    return image[y, x].astype(np.float64)
+    return image.reshape(h * w, -1)[flat].astype(np.float64)
 
 
 def _grid_axes(width: float, height: float, step: float, inset: float):
@@ -385,12 +404,37 @@ def _grid_points(
     return np.concatenate(pts), np.concatenate(owner)
 
 
+_GRID_CACHE: dict = {}
+
+
+def _cached(key: tuple, make):
+    """Geometry that depends on the face's cells alone, kept across frames of one layout."""
+    hit = _GRID_CACHE.get(key)
+    if hit is None:
+        if len(_GRID_CACHE) > 32:
+            _GRID_CACHE.clear()
+        hit = _GRID_CACHE[key] = make()
+        for a in hit if isinstance(hit, tuple) else ():
+            if isinstance(a, np.ndarray):
+                a.flags.writeable = False
+    return hit
+
+
+def _cell_grid(
+    rects: np.ndarray, step: float, inset: float, select: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_grid_points`, cached: every frame of a face layout samples the same points."""
+    r = np.ascontiguousarray(rects, dtype=np.float64)
+    sel = None if select is None else np.ascontiguousarray(select, dtype=bool)
+    key = ("grid", r.tobytes(), None if sel is None else sel.tobytes(), step, inset)
+    return _cached(key, lambda: _grid_points(r, step, inset, sel))
+
+
 def _sums(keys: np.ndarray, values: np.ndarray, n_keys: int) -> np.ndarray:
     """Per-key sums of the columns of ``values``, shape (n_keys, columns)."""
-    return np.stack(
-        [np.bincount(keys, weights=values[:, c], minlength=n_keys) for c in range(values.shape[1])],
-        axis=1,
-    )
+    c = values.shape[1]
+    idx = (keys[:, None] * c + np.arange(c)).ravel()
+    return np.bincount(idx, weights=values.ravel(), minlength=n_keys * c).reshape(n_keys, c)
 
 
 def _group_median(groups: np.ndarray, values: np.ndarray, n_groups: int) -> np.ndarray:
@@ -450,7 +494,6 @@ def hole_evidence(
     full = np.ones((levels, 3), bool)
     sigma_px = config.blur_sigma_mm / face.mm_per_px
     blurred = gaussian(face_bgr, sigma_px)
-    img = blurred.astype(np.float32) + 1.0
     gray = cv2.cvtColor(blurred, cv2.COLOR_BGR2GRAY)
     gradient = np.dstack(
         [cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)]
@@ -463,8 +506,21 @@ def hole_evidence(
     cell_of_block[block_of_cell[vis_idx]] = vis_idx
 
     # Cell samples; each cell's rays see the tower without its own block.
-    pts, owner = _grid_points(cells.rect_mm, config.sample_step_mm, config.inset_mm, visible)
-    col = _sample(img, face, pts)
+    pts, owner = _cell_grid(cells.rect_mm, config.sample_step_mm, config.inset_mm, visible)
+    # The points are the same in every frame of a layout, and so are their pixels.
+    flat = _cached(
+        (
+            "flat",
+            face,
+            cells.rect_mm.tobytes(),
+            visible.tobytes(),
+            config.sample_step_mm,
+            config.inset_mm,
+            blurred.shape,
+        ),
+        lambda: _flat_index(face, pts, blurred.shape),
+    )
+    col = _take(blurred, flat) + 1.0
     labels = trace_hole_rays(pts, cam, cells.level[owner], cells.slot[owner], levels=levels, **geom)
     model = None
     near = np.zeros(n, dtype=bool)
@@ -502,6 +558,10 @@ def hole_evidence(
     total = sq_c - (sum_c * sum_c).sum(axis=1) / np.maximum(cnt_c, 1)
     r2 = np.clip(np.where(total > 1e-9, 1.0 - within / np.maximum(total, 1e-9), 0.0), 0.0, 1.0)
     r2[~visible] = np.nan
+    # How much of the cell lies outside the partition's largest region: a partition of one
+    # region explains nothing whatever the cell shows, so partition_r2 says nothing there.
+    minor = 1.0 - cnt_m.reshape(n, n_lab).max(axis=1) / np.maximum(cnt_c, 1)
+    minor[~visible] = np.nan
 
     # Side-to-front shading, measured on the tower's own side beside the face (the camera's
     # side): each block's side against its front cell.
@@ -519,13 +579,13 @@ def hole_evidence(
                 (lv + 1) * cells.height_mm,
             ]
         )
-        spts, _ = _grid_points(strips, 1.0, 1.0)
+        spts, _ = _cell_grid(strips, 1.0, 1.0)
         slab = trace_face_rays(spts, cam, full, **geom)
         is_side = (slab >= 0) & (slab % 3 == FACE_SIDE)
         scell = np.where(is_side, cell_of_block[np.where(is_side, slab // 3, 0)], -1)
         ok = scell >= 0
         if ok.sum() >= 30:
-            scol = _sample(img, face, spts[ok])
+            scol = _sample(blurred, face, spts[ok]) + 1.0
             s_cnt = np.bincount(scell[ok], minlength=n)
             s_sum = _sums(scell[ok], scol, n)
             has = s_cnt >= 10
@@ -586,7 +646,7 @@ def hole_evidence(
         mean = sum_g[rows, j] / table[rows, j, None]
         pred = albedo[w_src[j]] * side_ratio
         wall_error[rows] = np.max(np.abs(np.log(mean / pred)), axis=1)
-        g = _sample(gradient, face, pts)
+        g = _take(gradient, flat)
         tens = np.column_stack([g[:, 0] * g[:, 0], g[:, 1] * g[:, 1], g[:, 0] * g[:, 1]])
         t_sum = _sums(key, tens, n * n_lab).reshape(n, n_lab, 3)[rows, j]
         jxx, jyy, jxy = t_sum[:, 0], t_sum[:, 1], t_sum[:, 2]
@@ -602,30 +662,28 @@ def hole_evidence(
     # Background step across the tower's outer edges (its sides, and the table line under
     # level 0), where the hole would show background.
     background_step = np.full(n, np.nan)
-    d_in, d_out = config.edge_inside_mm, config.edge_outside_mm
-    inner_l, outer_l, cell_l = [], [], []
-    vs = np.arange(config.inset_mm + 0.25, cells.height_mm - config.inset_mm, 1.0)
-    for i in vis_idx:
-        u0, v0, u1, _ = cells.rect_mm[i]
-        v = v0 + vs
-        for edge_u, sign in ((0.0, 1.0), (cells.width_mm, -1.0)):
-            if abs((u0 if sign > 0 else u1) - edge_u) < 1.0:
-                inner_l.append(np.column_stack([np.full(len(v), edge_u + sign * d_in), v]))
-                outer_l.append(np.column_stack([np.full(len(v), edge_u - sign * d_out), v]))
-                cell_l.append(np.full(len(v), i))
-        if cells.level[i] == 0:
-            us = np.arange(u0 + config.inset_mm + 0.25, u1 - config.inset_mm, 1.0)
-            inner_l.append(np.column_stack([us, np.full(len(us), d_in)]))
-            outer_l.append(np.column_stack([us, np.full(len(us), -d_out)]))
-            cell_l.append(np.full(len(us), i))
-    if cell_l:
-        inner = np.concatenate(inner_l)
-        outer = np.concatenate(outer_l)
-        ec = np.concatenate(cell_l)
-        # One group per (cell, edge): consecutive runs of the same cell in the lists.
-        group = np.concatenate([np.full(len(c), g) for g, c in enumerate(cell_l)])
-        n_groups = len(cell_l)
-        g_cell = np.array([c[0] for c in cell_l])
+    edges = _cached(
+        (
+            "edges",
+            cells.rect_mm.tobytes(),
+            vis_idx.tobytes(),
+            cells.width_mm,
+            cells.height_mm,
+            config.edge_inside_mm,
+            config.edge_outside_mm,
+            config.inset_mm,
+        ),
+        lambda: _edge_samples(cells, vis_idx, config),
+    )
+    if edges is not None:
+        inner, outer, ec, group, n_groups, g_cell = edges
+        flat_in, flat_out = _cached(
+            ("edge px", face, inner.tobytes(), outer.tobytes(), blurred.shape),
+            lambda: (
+                _flat_index(face, inner, blurred.shape),
+                _flat_index(face, outer, blurred.shape),
+            ),
+        )
         lab_in = trace_hole_rays(inner, cam, cells.level[ec], cells.slot[ec], levels=levels, **geom)
         redo = near[ec]
         if model is not None and redo.any():
@@ -646,7 +704,10 @@ def hole_evidence(
             np.bincount(group, minlength=n_groups), 1
         )
         step = np.max(
-            np.abs(np.log(_sample(img, face, inner[use]) / _sample(img, face, outer[use]))), axis=1
+            np.abs(
+                np.log((_take(blurred, flat_in[use]) + 1.0) / (_take(blurred, flat_out[use]) + 1.0))
+            ),
+            axis=1,
         )
         med = _group_median(group[use], step, n_groups)
         med[share < config.min_background_share] = np.nan
@@ -661,7 +722,44 @@ def hole_evidence(
         interior_error,
         albedo,
         side_ratio,
-        img,
+        blurred,
+        minor,
+    )
+
+
+def _edge_samples(cells: FaceCells, vis_idx: np.ndarray, config: HoleConfig):
+    """Sample pairs across the tower's outer edges (its sides, the table line under level 0).
+
+    Returns ``(inner, outer, cell, group, n_groups, group_cell)``, or None without edges: one
+    group per (cell, edge).
+    """
+    d_in, d_out = config.edge_inside_mm, config.edge_outside_mm
+    inner_l, outer_l, cell_l = [], [], []
+    vs = np.arange(config.inset_mm + 0.25, cells.height_mm - config.inset_mm, 1.0)
+    for i in vis_idx:
+        u0, v0, u1, _ = cells.rect_mm[i]
+        v = v0 + vs
+        for edge_u, sign in ((0.0, 1.0), (cells.width_mm, -1.0)):
+            if abs((u0 if sign > 0 else u1) - edge_u) < 1.0:
+                inner_l.append(np.column_stack([np.full(len(v), edge_u + sign * d_in), v]))
+                outer_l.append(np.column_stack([np.full(len(v), edge_u - sign * d_out), v]))
+                cell_l.append(np.full(len(v), i))
+        if cells.level[i] == 0:
+            us = np.arange(u0 + config.inset_mm + 0.25, u1 - config.inset_mm, 1.0)
+            inner_l.append(np.column_stack([us, np.full(len(us), d_in)]))
+            outer_l.append(np.column_stack([us, np.full(len(us), -d_out)]))
+            cell_l.append(np.full(len(us), i))
+    if not cell_l:
+        return None
+    group = np.concatenate([np.full(len(c), g) for g, c in enumerate(cell_l)])
+    g_cell = np.array([c[0] for c in cell_l])
+    return (
+        np.concatenate(inner_l),
+        np.concatenate(outer_l),
+        np.concatenate(cell_l),
+        group,
+        len(cell_l),
+        g_cell,
     )
 
 

@@ -1,52 +1,63 @@
 """The logistic hole model's fit: it recovers known weights and reads the sample set."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from jenga_vision.assignment import AssignmentConfig
-from jenga_vision.cue_fit import CueTable, cue_table, fit_cue_weights, log_odds_of, main
+from jenga_vision.assignment import CUES, AssignmentConfig
+from jenga_vision.cue_fit import CueTable, cue_table, fit_cue_curves, log_odds_of, main
 from jenga_vision.errors import JengaError
 
 SAMPLE = Path(__file__).resolve().parents[2] / "datasets" / "sample-front"
 OCCLUSION = Path(__file__).resolve().parents[2] / "datasets" / "sample-occlusion"
+SLOPES = np.array([4.0, -3.0, 2.0, 0.0, -1.5, 1.0])
 
 
 def synthetic(n: int, seed: int) -> tuple[CueTable, np.ndarray]:
+    """Cues uniform on [0, 1], 30 % missing; true log-odds linear in each cue."""
     rng = np.random.default_rng(seed)
-    scores = np.clip(rng.normal(0, 2.5, (n, 4)), -4, 4)
-    scores[rng.random((n, 4)) < 0.3] = 0.0  # cues that do not apply
+    values = rng.random((n, len(CUES)))
+    values[rng.random(values.shape) < 0.3] = np.nan
     has = rng.random(n) < 0.6
-    w = np.array([1.2, 0.8, 1.5, 0.4, -2.0, 0.5])
-    t = np.column_stack([scores, has, np.ones(n)]) @ w
+    t = -0.5 + np.nansum(values * SLOPES, axis=1) - 2.0 * has
     hole = rng.random(n) < 1 / (1 + np.exp(-t))
-    return CueTable(scores, has, hole, np.zeros(n, dtype=np.int64)), w
+    return CueTable(values, has, hole, np.zeros(n, dtype=np.int64)), t
 
 
-def test_the_fit_recovers_known_weights():
-    table, w = synthetic(20000, 0)
-    got = fit_cue_weights(table, l2=0.0)
-    fitted = [
-        got["r2_weight"],
-        got["background_weight"],
-        got["wall_weight"],
-        got["interior_weight"],
-        -got["candidate_weight"],
-        got["hole_bias"],
-    ]
-    np.testing.assert_allclose(fitted, w, atol=0.12)
-    cfg = AssignmentConfig(**got)
+def test_the_fit_recovers_known_curves():
+    table, t = synthetic(40000, 0)
+    cfg = replace(AssignmentConfig(), **fit_cue_curves(table, l2=0.0))
+    assert cfg.candidate_weight == pytest.approx(2.0, abs=0.15)
+    for slope, (knots, log_odds) in zip(SLOPES, cfg.curves, strict=True):
+        kn, lo = np.asarray(knots), np.asarray(log_odds)
+        assert kn[0] == pytest.approx(0.02, abs=0.01) and kn[-1] == pytest.approx(0.98, abs=0.01)
+        fitted = np.polyfit(kn, lo, 1)[0]  # each curve is the line it was made from
+        assert fitted == pytest.approx(slope, abs=0.35)
     odds = log_odds_of(table, cfg)
-    t = np.column_stack([table.design(), np.ones(len(odds))]) @ w
-    assert np.corrcoef(odds, t)[0, 1] > 0.999
+    inside = np.all(np.isnan(table.values) | ((table.values > 0.02) & (table.values < 0.98)), 1)
+    assert np.corrcoef(odds[inside], t[inside])[0, 1] > 0.995
 
 
-def test_one_class_only_is_a_clear_error():
+def test_one_class_only_or_a_silent_cue_is_a_clear_error():
     table, _ = synthetic(100, 1)
-    only = CueTable(table.scores, table.has_candidate, np.ones(100, bool), table.group)
+    only = CueTable(table.values, table.has_candidate, np.ones(100, bool), table.group)
     with pytest.raises(JengaError, match="only holes or only blocks"):
-        fit_cue_weights(only)
+        fit_cue_curves(only)
+    silent = table.values.copy()
+    silent[:, 2] = np.nan
+    with pytest.raises(JengaError, match="wall_error applies to too few"):
+        fit_cue_curves(CueTable(silent, table.has_candidate, table.hole, table.group))
+
+
+def test_a_malformed_curve_is_a_clear_error():
+    with pytest.raises(JengaError, match="one \\(knots, log_odds\\) pair per cue"):
+        AssignmentConfig(curves=AssignmentConfig().curves[:3])
+    bad = list(AssignmentConfig().curves)
+    bad[1] = ((0.3, 0.1, 0.5), (1.0, 0.0, -1.0))
+    with pytest.raises(JengaError, match="knots of background_step's curve must increase"):
+        AssignmentConfig(curves=tuple(bad))
 
 
 def test_the_sample_set_reads_with_the_default_weights():
