@@ -294,7 +294,7 @@ class BlockPipeline:
         if tracking:
             # In a sequence the evidence of the frames adds up (a running average of each
             # clear cell's log-odds); cells something covers keep their state.
-            changed = self.tracker.changed_share(view, view_face, cells)
+            changed = self.tracker.changed_share(view, view_face, cells, camera)
             odds, fixed = self.tracker.evidence(cells, odds, changed)
         else:
             fixed = None

@@ -37,6 +37,7 @@ __all__ = [
     "blurred_face",
     "cell_index_map",
     "half_view",
+    "recessed_view_rects",
 ]
 
 
@@ -130,6 +131,26 @@ def cell_index_map(face: FaceFrame, cells: FaceCells, *, inset_mm: float) -> np.
     return out
 
 
+def recessed_view_rects(cells: FaceCells, camera_uvd_mm: np.ndarray) -> np.ndarray:
+    """Where each recessed centre shows on the face plane, ``(u0, v0, u1, v1)`` in face mm.
+
+    Its front face lies ``depth_mm`` behind the face plane: seen from the camera centre it
+    lands scaled toward the camera's foot point, and shows only through its level's front
+    hole (the front cell's rectangle). NaN rows for cells that are not recessed.
+    """
+    C = np.asarray(camera_uvd_mm, dtype=np.float64)
+    out = np.full((len(cells), 4), np.nan)
+    for i in np.flatnonzero(cells.recessed):
+        u0, v0, u1, v1 = cells.rect_mm[i]
+        k = -C[2] / (float(cells.depth_mm[i]) - C[2])  # the face plane over the block's plane
+        a = C[:2] + (np.array([u0, v0]) - C[:2]) * k
+        b = C[:2] + (np.array([u1, v1]) - C[:2]) * k
+        front = cells.index(int(cells.level[i]), 0)
+        f = cells.rect_mm[front] if front >= 0 else np.array([a[0], a[1], b[0], b[1]])
+        out[i] = [max(a[0], f[0]), max(a[1], f[1]), min(b[0], f[2]), min(b[1], f[3])]
+    return out
+
+
 class BlockTracker:
     """Tracks of one sequence: a :class:`Track` per visible cell and the reference view.
 
@@ -214,11 +235,19 @@ class BlockTracker:
                 out[j] = tr.outline
         return out
 
-    def changed_share(self, view: np.ndarray, face: FaceFrame, cells: FaceCells) -> np.ndarray:
+    def changed_share(
+        self,
+        view: np.ndarray,
+        face: FaceFrame,
+        cells: FaceCells,
+        camera_uvd_mm: np.ndarray | None = None,
+    ) -> np.ndarray:
         """Per cell, the share of its view that changed since its last clear view.
 
         ``view`` and ``face`` are a :func:`half_view`; what counts as changed is
-        :func:`~jenga_vision.occlusion.changed_pixels` (shadows do not).
+        :func:`~jenga_vision.occlusion.changed_pixels` (shadows do not). With the camera
+        centre (face coordinates), a recessed centre's share is taken where it shows
+        (:func:`recessed_view_rects`); without it, recessed cells get NaN.
         """
         n = len(cells)
         if self.reference is None or self.reference.shape != view.shape:
@@ -235,7 +264,25 @@ class BlockTracker:
         idx = cmap[inside]
         count = np.bincount(idx, minlength=n)
         hit = np.bincount(idx, weights=diff[inside], minlength=n)
-        return np.where(count > 0, hit / np.maximum(count, 1), np.nan)
+        share = np.where(count > 0, hit / np.maximum(count, 1), np.nan)
+        if camera_uvd_mm is not None:
+            inset = self.config.patch_inset_mm
+            h, w = diff.shape[:2]
+            for i, (u0, v0, u1, v1) in zip(
+                np.flatnonzero(cells.recessed),
+                recessed_view_rects(cells, camera_uvd_mm)[cells.recessed],
+                strict=True,
+            ):
+                if not (u1 - u0 > 2 * inset and v1 - v0 > 2 * inset):
+                    continue
+                (xa, yb), (xb, ya) = face.mm_to_px(
+                    np.array([[u0 + inset, v0 + inset], [u1 - inset, v1 - inset]])
+                )
+                xa, xb = int(np.clip(round(xa), 0, w - 1)), int(np.clip(round(xb), 1, w))
+                ya, yb = int(np.clip(round(ya), 0, h - 1)), int(np.clip(round(yb), 1, h))
+                if xb > xa and yb > ya:
+                    share[i] = float(np.mean(diff[ya:yb, xa:xb]))
+        return share
 
     def assess(
         self,
@@ -270,12 +317,19 @@ class BlockTracker:
         )
 
     def recessed_occluded(self, cells: FaceCells, step: TrackingStep) -> np.ndarray:
-        """Per cell: a recessed centre whose level's front hole changed (something covers it)."""
+        """Per cell: a recessed centre whose view changed (something covers it).
+
+        Its own share of change where it has one (where it shows through its level's front
+        hole), else that front hole's.
+        """
         out = np.zeros(len(cells), dtype=bool)
         c = self.config.occlusion
         for i in np.flatnonzero(cells.recessed):
-            front = cells.index(int(cells.level[i]), 0)
-            if front >= 0 and np.nan_to_num(step.changed[front]) > c.max_changed_fraction:
+            share = step.changed[i]
+            if not np.isfinite(share):
+                front = cells.index(int(cells.level[i]), 0)
+                share = step.changed[front] if front >= 0 else np.nan
+            if np.nan_to_num(share) > c.max_changed_fraction:
                 out[i] = True
         return out
 
