@@ -13,9 +13,10 @@ from jenga_vision.runner import run_imageset
 from render.appearance import AppearanceConfig
 from render.dataset import DatasetConfig, write_dataset
 
-# The acceptance bars of issue 3, still open: run with `pytest -m bar`. CI runs the slow set
-# without them until they pass (measured after the camera fix: the centre-error bars pass,
-# precision/recall/occupancy are 98.7-99.8 % and occlusion flagging 97.6 %).
+# The acceptance bars of issue 3, still open: run with `pytest -m bar`; they stay out of the
+# default and slow sets until they pass (measured with the fitted hole curves: default-r11, unseen-r16
+# and the occlusion set pass; default-r21 and default-r16-1280 miss precision, 98.9 and 98.8 %,
+# and occupancy, 99.4 and 99.2 %).
 pytestmark = [pytest.mark.slow, pytest.mark.bar]
 
 UNSEEN = AppearanceConfig(
