@@ -14,9 +14,9 @@ from render.appearance import AppearanceConfig
 from render.dataset import DatasetConfig, write_dataset
 
 # The acceptance bars of issue 3, still open: run with `pytest -m bar`; they stay out of the
-# default and slow sets until they pass (measured with the fitted hole curves: default-r11, unseen-r16
-# and the occlusion set pass; default-r21 and default-r16-1280 miss precision, 98.9 and 98.8 %,
-# and occupancy, 99.4 and 99.2 %).
+# default set and of `pytest -m "slow and not bar"` until they pass (measured with the fitted
+# hole curves: default-r11, unseen-r16 and the occlusion set pass; default-r21 and
+# default-r16-1280 miss precision, 98.9 and 98.8 %, and occupancy, 99.4 and 99.2 %).
 pytestmark = [pytest.mark.slow, pytest.mark.bar]
 
 UNSEEN = AppearanceConfig(
