@@ -122,17 +122,32 @@ class AssignmentConfig:
     top_full_prior: float = 2.0
 
     def __post_init__(self) -> None:
-        if len(self.curves) != len(CUES):
+        try:
+            curves = [tuple(c) for c in self.curves]
+        except TypeError:
+            raise JengaError("curves must be a sequence of (knots, log_odds) pairs") from None
+        if len(curves) != len(CUES):
             raise JengaError(f"curves needs one (knots, log_odds) pair per cue of {CUES}")
-        for name, curve in zip(CUES, self.curves, strict=True):
-            knots, values = (np.asarray(c, dtype=np.float64) for c in curve)
+        for name, curve in zip(CUES, curves, strict=True):
+            if len(curve) != 2:
+                raise JengaError(f"the curve of {name} must be a (knots, log_odds) pair")
+            try:
+                knots, values = (np.asarray(c, dtype=np.float64) for c in curve)
+            except (TypeError, ValueError):
+                raise JengaError(f"the curve of {name} must hold numbers") from None
             if knots.ndim != 1 or knots.shape != values.shape or len(knots) < 2:
                 raise JengaError(f"the curve of {name} needs two equal-length lists of knots")
             if not (np.all(np.isfinite(knots)) and np.all(np.isfinite(values))):
                 raise JengaError(f"the curve of {name} holds a non-finite number")
-            if np.any(np.diff(knots) < 0):
+            if np.any(np.diff(knots) <= 0):
                 raise JengaError(f"the knots of {name}'s curve must increase")
-        for name in ("hole_bias", "candidate_weight", "present_prior", "top_full_prior"):
+        for name in (
+            "r2_min_minor",
+            "hole_bias",
+            "candidate_weight",
+            "present_prior",
+            "top_full_prior",
+        ):
             if not math.isfinite(getattr(self, name)):
                 raise JengaError(f"{name} must be finite, got {getattr(self, name)!r}")
 

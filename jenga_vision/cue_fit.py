@@ -230,13 +230,6 @@ def main(argv: list[str] | None = None) -> int:
         train = cue_table(args.sets, progress=True)
         fit = _rounded(fit_cue_curves(train, n_knots=args.knots, l2=args.l2))
         check = cue_table(args.check, progress=True) if args.check else None
-        held_out = 0
-        for g in np.unique(train.group):
-            rest = train.subset(train.group != g)
-            one = train.subset(train.group == g)
-            part = fit_cue_curves(rest, n_knots=args.knots, l2=args.l2)
-            cfg = replace(AssignmentConfig(), **part)
-            held_out += int(np.sum((log_odds_of(one, cfg) > 0) != one.hole))
     except JengaError as exc:
         print(f"cue_fit: {exc}", file=sys.stderr)
         return 2
@@ -244,7 +237,23 @@ def main(argv: list[str] | None = None) -> int:
     print(f"    curves: tuple = {fit['curves']!r}")
     print(f"    hole_bias: float = {fit['hole_bias']}")
     print(f"    candidate_weight: float = {fit['candidate_weight']}")
-    print(f"fit sets, each left out of the fit in turn: cells on the wrong side: {held_out}")
+    groups = np.unique(train.group)
+    if len(groups) >= 2:
+        held_out, skipped = 0, []
+        for g in groups:
+            one = train.subset(train.group == g)
+            try:
+                part = fit_cue_curves(
+                    train.subset(train.group != g), n_knots=args.knots, l2=args.l2
+                )
+            except JengaError as exc:
+                skipped.append(f"{args.sets[g]} ({exc})")
+                continue
+            cfg = replace(AssignmentConfig(), **part)
+            held_out += int(np.sum((log_odds_of(one, cfg) > 0) != one.hole))
+        print(f"fit sets, each left out of the fit in turn: cells on the wrong side: {held_out}")
+        for why in skipped:
+            print(f"    not left out (the rest could not be fitted): {why}")
     fitted = replace(AssignmentConfig(), **fit)
     for name, table in (("fit sets", train), ("check sets", check)):
         if table is None:

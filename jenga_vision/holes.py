@@ -201,6 +201,8 @@ def trace_hole_rays(
         return np.zeros(0, dtype=np.int64)
     if not (C[2] < 0):
         raise JengaError("the camera must be in front of the face")
+    if level.min() < 0 or level.max() >= levels:
+        raise JengaError(f"hole levels must lie in 0..{levels - 1}")
     fu, fv = F[:, 0], F[:, 1]
     su = (fu - C[0]) / -C[2]
     sv = (fv - C[1]) / -C[2]
@@ -335,12 +337,13 @@ class HoleEvidence:
     side_ratio : numpy.ndarray or None
         The side-to-front shading ratio (BGR), where the tower's sides showed it.
     blurred : numpy.ndarray or None
-        The blurred face (BGR uint8) the measurements were taken on; the colours measured are
-        its values plus one, so that log-ratios of dark pixels stay finite.
+        The blurred face (BGR uint8) the measurements were taken on, at the scale of the face
+        they were measured on (the stage's working scale); the colours measured are its
+        values plus one, so that log-ratios of dark pixels stay finite.
     partition_minor : numpy.ndarray or None
         Share of each cell's samples outside the hole partition's largest region (after small
-        regions are merged), in [0, 1): 0 where a hole would show one surface only, and
-        ``partition_r2`` then carries no evidence.
+        regions are merged), in [0, 1) (NaN for a cell without samples): 0 where a hole would
+        show one surface only, and ``partition_r2`` then carries no evidence.
     """
 
     partition_r2: np.ndarray
@@ -414,9 +417,9 @@ def _cached(key: tuple, make):
         if len(_GRID_CACHE) > 32:
             _GRID_CACHE.clear()
         hit = _GRID_CACHE[key] = make()
-        for a in hit if isinstance(hit, tuple) else ():
+        for a in hit if isinstance(hit, tuple) else (hit,):
             if isinstance(a, np.ndarray):
-                a.flags.writeable = False
+                a.flags.writeable = False  # shared by every frame of the layout
     return hit
 
 
@@ -560,7 +563,9 @@ def hole_evidence(
     r2[~visible] = np.nan
     # How much of the cell lies outside the partition's largest region: a partition of one
     # region explains nothing whatever the cell shows, so partition_r2 says nothing there.
-    minor = 1.0 - cnt_m.reshape(n, n_lab).max(axis=1) / np.maximum(cnt_c, 1)
+    minor = np.where(
+        cnt_c > 0, 1.0 - cnt_m.reshape(n, n_lab).max(axis=1) / np.maximum(cnt_c, 1), np.nan
+    )
     minor[~visible] = np.nan
 
     # Side-to-front shading, measured on the tower's own side beside the face (the camera's
@@ -666,6 +671,7 @@ def hole_evidence(
         (
             "edges",
             cells.rect_mm.tobytes(),
+            cells.level.tobytes(),
             vis_idx.tobytes(),
             cells.width_mm,
             cells.height_mm,

@@ -138,7 +138,9 @@ def recessed_view_rects(cells: FaceCells, camera_uvd_mm: np.ndarray) -> np.ndarr
     lands scaled toward the camera's foot point, and shows only through its level's front
     hole (the front cell's rectangle). NaN rows for cells that are not recessed.
     """
-    C = np.asarray(camera_uvd_mm, dtype=np.float64)
+    C = np.asarray(camera_uvd_mm, dtype=np.float64).reshape(-1)
+    if C.shape != (3,) or not (np.all(np.isfinite(C)) and C[2] < 0):
+        raise JengaError("the camera centre must be finite and in front of the face (d < 0)")
     out = np.full((len(cells), 4), np.nan)
     for i in np.flatnonzero(cells.recessed):
         u0, v0, u1, v1 = cells.rect_mm[i]
@@ -247,7 +249,8 @@ class BlockTracker:
         ``view`` and ``face`` are a :func:`half_view`; what counts as changed is
         :func:`~jenga_vision.occlusion.changed_pixels` (shadows do not). With the camera
         centre (face coordinates), a recessed centre's share is taken where it shows
-        (:func:`recessed_view_rects`); without it, recessed cells get NaN.
+        (:func:`recessed_view_rects`); without it, recessed cells get NaN. A recessed centre
+        that changed counts as busy like any cell: the cells near it keep their state.
         """
         n = len(cells)
         if self.reference is None or self.reference.shape != view.shape:

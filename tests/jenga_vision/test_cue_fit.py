@@ -58,6 +58,22 @@ def test_a_malformed_curve_is_a_clear_error():
     bad[1] = ((0.3, 0.1, 0.5), (1.0, 0.0, -1.0))
     with pytest.raises(JengaError, match="knots of background_step's curve must increase"):
         AssignmentConfig(curves=tuple(bad))
+    bad[1] = ((0.1, 0.2), (1.0, 0.0), (3.0,))
+    with pytest.raises(JengaError, match="background_step must be a \\(knots, log_odds\\) pair"):
+        AssignmentConfig(curves=tuple(bad))
+    bad[1] = (("a", "b"), (1.0, 0.0))
+    with pytest.raises(JengaError, match="background_step must hold numbers"):
+        AssignmentConfig(curves=tuple(bad))
+    with pytest.raises(JengaError, match="sequence of"):
+        AssignmentConfig(curves=3)
+    with pytest.raises(JengaError, match="r2_min_minor must be finite"):
+        AssignmentConfig(r2_min_minor=float("nan"))
+
+
+def test_the_cli_fits_one_set_without_a_held_out_error(capsys):
+    assert main([str(SAMPLE)]) == 0
+    out = capsys.readouterr().out
+    assert "curves: tuple = " in out and "left out of the fit" not in out
 
 
 def test_the_sample_set_reads_with_the_default_weights():

@@ -1,7 +1,17 @@
+import cv2
 import numpy as np
 import pytest
 
-from jenga_vision.holes import FACE_FRONT, FACE_SIDE, FACE_TOP, trace_face_rays, trace_hole_rays
+from jenga_vision.assignment import cue_inputs
+from jenga_vision.errors import JengaError
+from jenga_vision.holes import (
+    FACE_FRONT,
+    FACE_SIDE,
+    FACE_TOP,
+    hole_evidence,
+    trace_face_rays,
+    trace_hole_rays,
+)
 from jenga_vision.homography import FaceFrame
 from jenga_vision.layout import face_cells
 
@@ -62,3 +72,38 @@ def test_a_full_tower_shows_its_front_faces():
     pts = _points_in(3, 0, 100)
     labels = trace_face_rays(pts, CAMERA, np.ones((18, 3), bool), **GEOM)
     assert np.all(labels == (3 * 3 + 0) * 3 + FACE_FRONT)
+
+
+def test_a_hole_level_outside_the_tower_is_a_clear_error():
+    pts = _points_in(3, 0, 10)
+    with pytest.raises(JengaError, match=r"hole levels must lie in 0\.\.17"):
+        trace_hole_rays(pts, CAMERA, np.full(10, 18), np.zeros(10, int), levels=18, **GEOM)
+
+
+def _evidence(image, camera=CAMERA):
+    rect = cv2.resize(image, FACE.size_px, interpolation=cv2.INTER_NEAREST)
+    return hole_evidence(rect, FACE, CELLS, camera)
+
+
+def test_a_one_surface_partition_applies_no_r2_and_the_layout_cache_changes_nothing():
+    rng = np.random.default_rng(0)
+    image = rng.integers(60, 200, (40, 16, 3), dtype=np.uint8)
+    first, again = _evidence(image), _evidence(image)
+    for name in ("partition_r2", "partition_minor", "wall_error", "interior_error", "albedo"):
+        np.testing.assert_array_equal(getattr(first, name), getattr(again, name))
+    minor = first.partition_minor
+    visible = ~CELLS.recessed
+    assert np.all(np.isnan(minor[~visible])) and np.all(
+        (minor[visible] >= 0) & (minor[visible] < 1)
+    )
+    one = visible & (minor == 0)
+    assert one.any() and (visible & (minor > 0.05)).any()
+    # Level 16 is at the camera's height: a hole there is a level tunnel whose rays meet no
+    # floor or ceiling, and L16S1's sees its left neighbour's side only (the camera is right).
+    assert minor[CELLS.index(16, 1)] == 0 and minor[CELLS.index(14, 1)] > 0.05
+    values, applies = cue_inputs(first)
+    assert not applies[0, one].any() and applies[0, visible & (minor >= 0.05)].all()
+    assert np.isnan(values[0, one]).all()
+    # Another camera, another partition, on the same cached grid.
+    other = _evidence(image, np.array([-180.0, 120.0, -600.0]))
+    assert not np.array_equal(other.partition_minor, minor, equal_nan=True)

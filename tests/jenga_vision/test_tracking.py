@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from jenga_vision.errors import JengaError
 from jenga_vision.homography import FaceFrame
 from jenga_vision.layout import face_cells
 from jenga_vision.tracking import BlockTracker, half_view, recessed_view_rects
@@ -55,3 +56,10 @@ def test_a_recessed_centre_counts_its_own_change_not_its_front_holes():
     beside = tracker.changed_share(covered(fu0, u0 - 2.0), half, cells, camera)
     assert beside[i] == pytest.approx(0.0) and beside[front] > 0.1
     assert np.isnan(tracker.changed_share(view0, half, cells)[i])  # no camera, no view of it
+
+
+def test_a_camera_behind_the_face_is_a_clear_error():
+    cells = face_cells(FACE)
+    for bad in ([40.0, 100.0, 500.0], [40.0, np.nan, -500.0], [1.0, 2.0]):
+        with pytest.raises(JengaError, match="camera centre must be finite and in front"):
+            recessed_view_rects(cells, np.array(bad))
