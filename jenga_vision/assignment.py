@@ -36,7 +36,7 @@ __all__ = [
     "Occupancy",
     "cell_candidates",
     "cue_inputs",
-    "cue_terms",
+    "curve_log_odds",
     "curve_terms",
     "decide_occupancy",
     "hole_log_odds",
@@ -199,17 +199,6 @@ def cue_inputs(
     return np.where(applies, values, np.nan), applies
 
 
-def cue_terms(evidence: HoleEvidence, config: AssignmentConfig = AssignmentConfig()) -> np.ndarray:
-    """Each cue's log-odds term per cell (its response curve; 0 where it does not apply).
-
-    Returns
-    -------
-    numpy.ndarray, shape (len(CUES), n)
-    """
-    values, applies = cue_inputs(evidence, config)
-    return curve_terms(values, applies, config.curves)
-
-
 def curve_terms(values: np.ndarray, applies: np.ndarray, curves: tuple) -> np.ndarray:
     """The response curves at ``values`` (shape (len(CUES), n)), 0 where a cue does not apply."""
     out = np.zeros(values.shape, dtype=np.float64)
@@ -219,13 +208,23 @@ def curve_terms(values: np.ndarray, applies: np.ndarray, curves: tuple) -> np.nd
     return out
 
 
+def curve_log_odds(
+    values: np.ndarray,
+    applies: np.ndarray,
+    has_candidate: np.ndarray,
+    config: AssignmentConfig = AssignmentConfig(),
+) -> np.ndarray:
+    """The model's log-odds of a hole from the cues' values (shape (len(CUES), n))."""
+    terms = curve_terms(values, applies, config.curves).sum(axis=0)
+    cand = config.candidate_weight * np.asarray(has_candidate, dtype=np.float64)
+    return config.hole_bias + terms - cand
+
+
 def hole_log_odds(
     evidence: HoleEvidence, has_candidate: np.ndarray, config: AssignmentConfig = AssignmentConfig()
 ) -> np.ndarray:
     """Log-odds that each cell is a hole (NaN for cells without a visible face)."""
-    c = config
-    score = c.hole_bias + cue_terms(evidence, c).sum(axis=0)
-    score = score - c.candidate_weight * np.asarray(has_candidate, dtype=np.float64)
+    score = curve_log_odds(*cue_inputs(evidence, config), has_candidate, config)
     return np.where(np.isnan(evidence.partition_r2), np.nan, score)
 
 

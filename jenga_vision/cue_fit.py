@@ -27,7 +27,7 @@ import numpy as np
 from scipy.optimize import minimize
 from tqdm import tqdm
 
-from jenga_vision.assignment import CUES, AssignmentConfig, cue_inputs, curve_terms
+from jenga_vision.assignment import CUES, AssignmentConfig, cue_inputs, curve_log_odds
 from jenga_vision.errors import JengaError
 from jenga_vision.pipeline import BlockPipeline, PipelineConfig
 from jenga_vision.runner import load_manifest_lenient, read_image
@@ -183,8 +183,7 @@ def fit_cue_curves(table: CueTable, *, n_knots: int = 6, l2: float = 0.3) -> dic
 def log_odds_of(table: CueTable, config: AssignmentConfig) -> np.ndarray:
     """The hole log-odds ``config`` gives the table's rows (as ``hole_log_odds`` would)."""
     v = table.values.T
-    terms = curve_terms(v, np.isfinite(v), config.curves)
-    return config.hole_bias + terms.sum(axis=0) - config.candidate_weight * table.has_candidate
+    return curve_log_odds(v, np.isfinite(v), table.has_candidate, config)
 
 
 def _rounded(fit: dict) -> dict:

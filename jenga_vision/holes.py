@@ -208,22 +208,19 @@ def trace_hole_rays(
     sv = (fv - C[1]) / -C[2]
     mid = width_mm / 2.0
     bounds = np.array([0.0, mid - pitch_mm / 2, mid + pitch_mm / 2, width_mm])
-    # The hole's box per block (level * 3 + slot): even levels one slot wide and the full
-    # depth; odd levels (their front slot) the full width and one slot deep.
-    blk_level = np.repeat(np.arange(levels), 3)
-    blk_slot = np.tile(np.arange(3), levels)
-    blk_even = blk_level % 2 == 0
-    blk_ulo = np.where(blk_even, bounds[blk_slot], 0.0)
-    blk_uhi = np.where(blk_even, bounds[blk_slot + 1], width_mm)
-    blk_dhi = np.where(blk_even, width_mm, bounds[1])
-    block = level * 3 + np.clip(slot, 0, 2)
-    even = blk_even[block]
-    d_hi = blk_dhi[block]
+    # The hole's box: even levels one slot wide and the full depth; odd levels (their front
+    # slot) the full width and one slot deep.
+    even = level % 2 == 0
+    slot_c = np.clip(slot, 0, 2)
     pos_u = su > 0
     pos_v = sv > 0
+    u_wall = np.where(
+        even, np.where(pos_u, bounds[slot_c + 1], bounds[slot_c]), np.where(pos_u, width_mm, 0.0)
+    )
+    d_hi = np.where(even, width_mm, bounds[1])
     v_lo = level * level_height_mm
     with np.errstate(divide="ignore", invalid="ignore"):
-        t_u = (np.where(pos_u, blk_uhi[block], blk_ulo[block]) - fu) / su
+        t_u = (u_wall - fu) / su
         t_v = (np.where(pos_v, v_lo + level_height_mm, v_lo) - fv) / sv
     t_u = np.where(su != 0, np.maximum(t_u, 0.0), np.inf)
     t_v = np.where(sv != 0, np.maximum(t_v, 0.0), np.inf)
@@ -407,30 +404,78 @@ def _grid_points(
     return np.concatenate(pts), np.concatenate(owner)
 
 
-_GRID_CACHE: dict = {}
+@dataclass(frozen=True, eq=False)
+class _FaceLayout:
+    """The sample points of one face layout and their pixels: the same in all its frames."""
+
+    pts: np.ndarray  # cell samples (visible cells)
+    owner: np.ndarray  # their cells
+    flat: np.ndarray  # their pixels (row-major indices)
+    strips: dict  # camera on the right -> side-strip samples beside the face (or None)
+    edges: tuple | None  # _edge_samples(...), or None without outer edges
+    flat_in: np.ndarray | None  # pixels of the edges' inner samples
+    flat_out: np.ndarray | None  # pixels of the edges' outer samples
 
 
-def _cached(key: tuple, make):
-    """Geometry that depends on the face's cells alone, kept across frames of one layout."""
-    hit = _GRID_CACHE.get(key)
+_LAYOUTS: dict = {}
+
+
+def _face_layout(
+    face: FaceFrame, cells: FaceCells, config: HoleConfig, shape: tuple
+) -> _FaceLayout:
+    """:class:`_FaceLayout` of ``face``, built once per layout (a sequence shares one)."""
+    key = (
+        face,
+        cells.rect_mm.tobytes(),
+        cells.level.tobytes(),
+        cells.recessed.tobytes(),
+        config,
+        shape[:2],
+    )
+    hit = _LAYOUTS.get(key)
     if hit is None:
-        if len(_GRID_CACHE) > 32:
-            _GRID_CACHE.clear()
-        hit = _GRID_CACHE[key] = make()
-        for a in hit if isinstance(hit, tuple) else (hit,):
-            if isinstance(a, np.ndarray):
-                a.flags.writeable = False  # shared by every frame of the layout
+        if len(_LAYOUTS) > 32:
+            _LAYOUTS.clear()
+        hit = _LAYOUTS[key] = _build_layout(face, cells, config, shape)
     return hit
 
 
-def _cell_grid(
-    rects: np.ndarray, step: float, inset: float, select: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_grid_points`, cached: every frame of a face layout samples the same points."""
-    r = np.ascontiguousarray(rects, dtype=np.float64)
-    sel = None if select is None else np.ascontiguousarray(select, dtype=bool)
-    key = ("grid", r.tobytes(), None if sel is None else sel.tobytes(), step, inset)
-    return _cached(key, lambda: _grid_points(r, step, inset, sel))
+def _build_layout(
+    face: FaceFrame, cells: FaceCells, config: HoleConfig, shape: tuple
+) -> _FaceLayout:
+    visible = ~cells.recessed
+    pts, owner = _grid_points(cells.rect_mm, config.sample_step_mm, config.inset_mm, visible)
+    # Strips of the tower's side beside the face, on the camera's side.
+    strips: dict = {True: None, False: None}
+    lo, hi = 0.8, face.margin_mm - 0.5
+    if hi - lo >= 1.0:
+        lv = np.arange(cells.levels)
+        for right, (u_lo, u_hi) in (
+            (True, (cells.width_mm + lo, cells.width_mm + hi)),
+            (False, (-hi, -lo)),
+        ):
+            rects = np.column_stack(
+                [
+                    np.full(cells.levels, u_lo),
+                    lv * cells.height_mm,
+                    np.full(cells.levels, u_hi),
+                    (lv + 1) * cells.height_mm,
+                ]
+            )
+            strips[right] = _grid_points(rects, 1.0, 1.0)[0]
+    edges = _edge_samples(cells, np.flatnonzero(visible), config)
+    flat_in = flat_out = None
+    if edges is not None:
+        flat_in = _flat_index(face, edges[0], shape)
+        flat_out = _flat_index(face, edges[1], shape)
+    layout = _FaceLayout(
+        pts, owner, _flat_index(face, pts, shape), strips, edges, flat_in, flat_out
+    )
+    arrays = [layout.pts, layout.owner, layout.flat, flat_in, flat_out, *strips.values()]
+    for a in [*arrays, *(edges or ())]:
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False  # shared by every frame of the layout
+    return layout
 
 
 def _sums(keys: np.ndarray, values: np.ndarray, n_keys: int) -> np.ndarray:
@@ -508,21 +553,10 @@ def hole_evidence(
     vis_idx = np.flatnonzero(visible)
     cell_of_block[block_of_cell[vis_idx]] = vis_idx
 
-    # Cell samples; each cell's rays see the tower without its own block.
-    pts, owner = _cell_grid(cells.rect_mm, config.sample_step_mm, config.inset_mm, visible)
-    # The points are the same in every frame of a layout, and so are their pixels.
-    flat = _cached(
-        (
-            "flat",
-            face,
-            cells.rect_mm.tobytes(),
-            visible.tobytes(),
-            config.sample_step_mm,
-            config.inset_mm,
-            blurred.shape,
-        ),
-        lambda: _flat_index(face, pts, blurred.shape),
-    )
+    # Cell samples; each cell's rays see the tower without its own block. The points are the
+    # same in every frame of a layout, and so are their pixels.
+    layout = _face_layout(face, cells, config, blurred.shape)
+    pts, owner, flat = layout.pts, layout.owner, layout.flat
     col = _take(blurred, flat) + 1.0
     labels = trace_hole_rays(pts, cam, cells.level[owner], cells.slot[owner], levels=levels, **geom)
     model = None
@@ -570,21 +604,9 @@ def hole_evidence(
 
     # Side-to-front shading, measured on the tower's own side beside the face (the camera's
     # side): each block's side against its front cell.
-    camera_right = cam[0] > cells.width_mm / 2
-    lo, hi = 0.8, face.margin_mm - 0.5
+    spts = layout.strips[bool(cam[0] > cells.width_mm / 2)]
     side_ratio = None
-    if hi - lo >= 1.0:
-        u_lo, u_hi = (cells.width_mm + lo, cells.width_mm + hi) if camera_right else (-hi, -lo)
-        lv = np.arange(levels)
-        strips = np.column_stack(
-            [
-                np.full(levels, u_lo),
-                lv * cells.height_mm,
-                np.full(levels, u_hi),
-                (lv + 1) * cells.height_mm,
-            ]
-        )
-        spts, _ = _cell_grid(strips, 1.0, 1.0)
+    if spts is not None:
         slab = trace_face_rays(spts, cam, full, **geom)
         is_side = (slab >= 0) & (slab % 3 == FACE_SIDE)
         scell = np.where(is_side, cell_of_block[np.where(is_side, slab // 3, 0)], -1)
@@ -667,29 +689,9 @@ def hole_evidence(
     # Background step across the tower's outer edges (its sides, and the table line under
     # level 0), where the hole would show background.
     background_step = np.full(n, np.nan)
-    edges = _cached(
-        (
-            "edges",
-            cells.rect_mm.tobytes(),
-            cells.level.tobytes(),
-            vis_idx.tobytes(),
-            cells.width_mm,
-            cells.height_mm,
-            config.edge_inside_mm,
-            config.edge_outside_mm,
-            config.inset_mm,
-        ),
-        lambda: _edge_samples(cells, vis_idx, config),
-    )
-    if edges is not None:
-        inner, outer, ec, group, n_groups, g_cell = edges
-        flat_in, flat_out = _cached(
-            ("edge px", face, inner.tobytes(), outer.tobytes(), blurred.shape),
-            lambda: (
-                _flat_index(face, inner, blurred.shape),
-                _flat_index(face, outer, blurred.shape),
-            ),
-        )
+    if layout.edges is not None:
+        inner, outer, ec, group, n_groups, g_cell = layout.edges
+        flat_in, flat_out = layout.flat_in, layout.flat_out
         lab_in = trace_hole_rays(inner, cam, cells.level[ec], cells.slot[ec], levels=levels, **geom)
         redo = near[ec]
         if model is not None and redo.any():

@@ -285,11 +285,10 @@ class BlockPipeline:
         t_track = clock()
         if track:
             tc = cfg.tracking
-            full_view = evidence.blurred
-            if full_view is not None:
-                full_view = full_view.astype(np.float32) + 1.0  # as blurred_face gives it
-            if full_view is None or abs(tc.patch_blur_mm - cfg.holes.blur_sigma_mm) > 1e-9:
+            if evidence.blurred is None or abs(tc.patch_blur_mm - cfg.holes.blur_sigma_mm) > 1e-9:
                 full_view = blurred_face(rect, face, blur_mm=tc.patch_blur_mm)
+            else:
+                full_view = evidence.blurred.astype(np.float32) + 1.0  # as blurred_face gives it
             view, view_face = half_view(full_view, face)
         if tracking:
             # In a sequence the evidence of the frames adds up (a running average of each

@@ -121,14 +121,30 @@ def cell_index_map(face: FaceFrame, cells: FaceCells, *, inset_mm: float) -> np.
     """An int image of the face: each pixel's visible cell index (inset), -1 elsewhere."""
     w, h = face.size_px
     out = np.full((h, w), -1, dtype=np.int64)
-    r = cells.rect_mm
-    tl = face.mm_to_px(np.column_stack([r[:, 0] + inset_mm, r[:, 3] - inset_mm]))
-    br = face.mm_to_px(np.column_stack([r[:, 2] - inset_mm, r[:, 1] + inset_mm]))
     for i in np.flatnonzero(~cells.recessed):
-        xa, ya = (int(np.clip(round(v), 0, m - 1)) for v, m in zip(tl[i], (w, h), strict=True))
-        xb, yb = (int(np.clip(round(v), 0, m)) for v, m in zip(br[i], (w, h), strict=True))
+        ya, yb, xa, xb = _pixel_box(face, cells.rect_mm[i], inset_mm, (h, w))
         out[ya : max(yb, ya + 1), xa : max(xb, xa + 1)] = i
     return out
+
+
+def _pixel_box(
+    face: FaceFrame, rect_mm: np.ndarray, inset_mm: float, shape: tuple
+) -> tuple[int, int, int, int]:
+    """Rows ``ya:yb`` and columns ``xa:xb`` of a face rectangle ``(u0, v0, u1, v1)``, inset.
+
+    Clipped to an image of ``shape``; the slices may be empty.
+    """
+    u0, v0, u1, v1 = rect_mm
+    (xa, ya), (xb, yb) = face.mm_to_px(
+        np.array([[u0 + inset_mm, v1 - inset_mm], [u1 - inset_mm, v0 + inset_mm]])
+    )
+    h, w = shape[:2]
+    return (
+        int(np.clip(round(ya), 0, h - 1)),
+        int(np.clip(round(yb), 0, h)),
+        int(np.clip(round(xa), 0, w - 1)),
+        int(np.clip(round(xb), 0, w)),
+    )
 
 
 def recessed_view_rects(cells: FaceCells, camera_uvd_mm: np.ndarray) -> np.ndarray:
@@ -270,19 +286,12 @@ class BlockTracker:
         share = np.where(count > 0, hit / np.maximum(count, 1), np.nan)
         if camera_uvd_mm is not None:
             inset = self.config.patch_inset_mm
-            h, w = diff.shape[:2]
-            for i, (u0, v0, u1, v1) in zip(
-                np.flatnonzero(cells.recessed),
-                recessed_view_rects(cells, camera_uvd_mm)[cells.recessed],
-                strict=True,
-            ):
+            rects = recessed_view_rects(cells, camera_uvd_mm)
+            for i in np.flatnonzero(cells.recessed):
+                u0, v0, u1, v1 = rects[i]
                 if not (u1 - u0 > 2 * inset and v1 - v0 > 2 * inset):
                     continue
-                (xa, yb), (xb, ya) = face.mm_to_px(
-                    np.array([[u0 + inset, v0 + inset], [u1 - inset, v1 - inset]])
-                )
-                xa, xb = int(np.clip(round(xa), 0, w - 1)), int(np.clip(round(xb), 1, w))
-                ya, yb = int(np.clip(round(ya), 0, h - 1)), int(np.clip(round(yb), 1, h))
+                ya, yb, xa, xb = _pixel_box(face, rects[i], inset, diff.shape)
                 if xb > xa and yb > ya:
                     share[i] = float(np.mean(diff[ya:yb, xa:xb]))
         return share
