@@ -26,6 +26,15 @@ from render.world import JengaWorld
 
 __all__ = ["PullWatch", "PullWatchConfig", "render_top"]
 
+#: Fewer tracks than this on a block and its own median is not taken.
+_MIN_BLOCK_TRACKS = 5
+
+#: The monitor's settings for the top: features at least a tracking window's half inside the
+#: top's outline, so that no window sees past it (what lies beside and below the top: a
+#: block of a lower level sliding out, measured reading 0.4 mm for a still top), and more of
+#: them, since the blocks' grain has few corners.
+_TOP_MOTION = MotionConfig(inset_px=8, max_features=150)
+
 
 @dataclass(frozen=True)
 class PullWatchConfig:
@@ -39,20 +48,26 @@ class PullWatchConfig:
         Frame size (320 x 240 renders in about 30 ms without shadows).
     noise_sd : float
         Sensor noise (8-bit grey levels).
+    fov_deg : float
+        Vertical field of view. The camera looks down from 0.35 m above the top of a tower
+        three levels taller than now; at 16 degrees the top's 75 mm span about 160 of the
+        240 rows (0.46 mm a pixel) with room around it for the top to move. At the scene
+        cameras' 40 degrees a pixel is 1.2 mm, and TinyRenderer, which does not
+        anti-alias, moves an edge in whole pixels: a top block shifted 1.0 mm read 1.3 mm.
     """
 
     every_s: float = 0.1
     width_px: int = 320
     height_px: int = 240
     noise_sd: float = 1.5
+    fov_deg: float = 16.0
 
 
 def _camera(world: JengaWorld, config: PullWatchConfig):
     # Framed for a tower three levels taller than now, so that the top is never clipped.
     spec = replace(world.spec, levels=max(world.levels, 1) + 3)
-    return make_camera(
-        overhead_camera_config(spec, width_px=config.width_px, height_px=config.height_px)
-    )
+    camera = overhead_camera_config(spec, width_px=config.width_px, height_px=config.height_px)
+    return make_camera(replace(camera, fov_deg=config.fov_deg))
 
 
 def render_top(
@@ -169,37 +184,80 @@ class PullWatch(_TopWatch):
         super().__init__(world, threshold_mm, config)
         self.rng = rng
         self.camera = _camera(world, config)
+        self.motion_config = motion
+        self.region: TowerRegion | None = None
+        self.monitor: MotionMonitor | None = None
+        self._top_level = 0
+        # Each top block's reading across its length (mm), and what re-selections carried.
+        self._block_last_mm = np.zeros(3)
+        self._block_carry_mm = np.zeros(3)
+
+    def _start(self) -> None:
+        # The skill turns the table to bring the block to the arm after the watch is made:
+        # a square taken then is the top turned by that angle, its plane's axes with it
+        # (measured: a quarter turn put a top block's centre at plane (-1.6, 24.7) mm, its
+        # true tower-frame position (-25.1, 0.0)), and the block strips below would cut the
+        # wrong way. The top is taken with the reference frame.
         self.region = TowerRegion.from_top_corners(
-            top_corners_px(world, self.camera), world.spec.face_width_m * 1000.0
+            top_corners_px(self.world, self.camera), self.world.spec.face_width_m * 1000.0
         )
-        self.monitor = MotionMonitor(self.region, motion)
+        self.monitor = MotionMonitor(self.region, self.motion_config or _TOP_MOTION)
+        self._top_level = max(self.world.levels - 1, 0)
 
     def _measure(self) -> float | None:
+        if self.monitor is None:
+            self._start()
         image = render_top(self.world, self.camera, rng=self.rng, noise_sd=self.config.noise_sd)
         result = self.monitor.update(image)
         self.last, self.last_image = result, image
         if result.movement_mm is None:
+            if result.reselected:
+                # A lost frame that re-selected: the blocks' last readings carry over.
+                self._block_carry_mm = self._block_last_mm.copy()
             return None
         return max(float(result.movement_mm), self._block_motion_mm(result))
 
     def _block_motion_mm(self, result: MotionResult) -> float:
-        """How far the features of the most moved part of the top went (mm on the top).
+        """How far the most moved block of the top level went across its length (mm).
 
         The monitor's movement is the dominant (median) motion: the whole top. A pull that
         drags one of the top level's three blocks moves a third of the features and leaves
-        the median still; the 80th percentile of the tracks' displacements sees it.
+        the median still. Each block is measured apart: the median, over the tracks that
+        started on it (its strip of the top square), of their displacement across the
+        block's long axis. The largest of the three is the movement.
+
+        Only the across component: a block's grain and its seams with its level-mates run
+        along its length, so its features are edges that pin a track across the block and
+        let it slide along (the aperture problem). Measured on wang2009's seed 0 while L1S2
+        was pulled (the top truly moved 0.02-0.04 mm): 4 of the 7 tracks of a block, on its
+        seam, slid 0.45-1.3 mm along it, and the 80th percentile of all tracks' lengths
+        (used before) read 0.4-0.75 mm; across the blocks the tracks moved under 0.11 mm.
+        A block dragged along its length drags the whole top, which the median sees.
+
+        When the monitor re-selects its features, the tracks of the next frames start
+        there: each block's reading at that frame is carried over, as the monitor carries
+        the whole top's.
         """
+        spec = self.world.spec
         ref, now = np.asarray(result.reference_xy, float), np.asarray(result.points_xy, float)
-        if len(ref) < 5 or ref.shape != now.shape:
-            return 0.0
-        H = self.region.image_to_plane
-
-        def plane(p: np.ndarray) -> np.ndarray:
-            q = np.c_[p, np.ones(len(p))] @ H.T
-            return q[:, :2] / q[:, 2:3]
-
-        d = np.linalg.norm(plane(now) - plane(ref), axis=1)
-        return float(np.percentile(d, 80))
+        measured = np.full(3, np.nan)
+        if len(ref) >= _MIN_BLOCK_TRACKS and ref.shape == now.shape:
+            start = self.region.to_plane(ref)
+            moved = self.region.to_plane(now) - start
+            # Even levels' blocks lie along the tower's y (their slots along x), odd along x.
+            k = 0 if self._top_level % 2 == 0 else 1
+            across = start[:, k]
+            half_pitch_mm = spec.slot_pitch_m * 500.0
+            for slot in range(3):
+                on = np.abs(across - spec.slot_offset_m(slot) * 1000.0) < half_pitch_mm
+                if np.count_nonzero(on) >= _MIN_BLOCK_TRACKS:
+                    measured[slot] = float(np.median(moved[on, k]))
+        seen = np.isfinite(measured)
+        now_mm = np.where(seen, measured + self._block_carry_mm, self._block_last_mm)
+        self._block_last_mm = now_mm
+        if result.reselected:
+            self._block_carry_mm = now_mm.copy()
+        return float(np.max(np.abs(now_mm[seen]))) if np.any(seen) else 0.0
 
 
 class TruthWatch(_TopWatch):
