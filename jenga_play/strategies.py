@@ -206,18 +206,38 @@ class Wang2009(Strategy):
     max_force_N : float
         A safety limit on the pull force (Wang et al.'s servo arm had no force sensing; ours
         keeps its hardware limit).
+    order : {"bottom_up", "top_down"}
+        Among blocks the table ranks alike (untried ones: all start at the default): from
+        level 1 up with level 0 last, or from the top down. A block's load is the tower's
+        above it: taken from the bottom up, every block is pulled under the load the tower
+        was built with, while each side block taken above first moves the load of the
+        levels below onto their blocks on the other side, which then drag the tower as they
+        slide (measured on wang2009's seed 6 after L7S2, L6S2 and L5S2 came out: L4S0's pull
+        moved the top 1.9 mm within 0.2 s; pulled first, L4S0 of that tower moved no block
+        more than 0.18 mm). Level 0's side blocks drag the level above them even from a full
+        tower (measured: seed 0's L0S2 pulled first slid level 1 4.3 mm along): it comes
+        last, when nothing else is left to lose.
     """
 
     default_threshold_mm: float = 1.0
     relax: float = 0.5
     max_threshold_mm: float = 3.0
     max_force_N: float = 1.5
+    order: str = "bottom_up"
     table: dict[str, _Entry] = field(default_factory=dict)
     name: str = "wang2009"
     uses_feasibility: bool = True
 
+    def __post_init__(self) -> None:
+        if self.order not in ("bottom_up", "top_down"):
+            raise JengaError(f"order must be 'bottom_up' or 'top_down', got {self.order!r}")
+
+    def _level_rank(self, name: str) -> tuple[bool, int]:
+        level = parse_block_name(name)[0]
+        return (level == 0, level) if self.order == "bottom_up" else (False, -level)
+
     def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
-        """Removable side blocks, least movement seen first (then from the top down)."""
+        """Removable side blocks, least movement seen first (then in ``order``)."""
         sides = [m for m in view.legal if parse_block_name(m)[1] != 1]
         for m in sides:
             self.table.setdefault(m, _Entry(self.default_threshold_mm))
@@ -226,7 +246,7 @@ class Wang2009(Strategy):
             key=lambda m: (
                 self.table[m].last_movement_mm or 0.0,
                 self.table[m].attempts,
-                -parse_block_name(m)[0],
+                self._level_rank(m),
                 m,
             )
         )
@@ -287,6 +307,21 @@ class Wang2009(Strategy):
 
 
 # ----------------------------------------------------------------------------- Kimura et al.
+def _neighbourhood(view: View, name: str) -> tuple:
+    """The holes of a block's level and of the levels just above and below it.
+
+    A removal there changes what holds the block and what it holds up; further up, a
+    removal or a block placed on top changes its load, and its model force with it.
+    """
+    level, _ = parse_block_name(name)
+    return tuple(
+        (lv, s)
+        for lv in range(max(level - 1, 0), min(level + 2, len(view.occupancy)))
+        for s, v in enumerate(view.occupancy[lv])
+        if not v
+    )
+
+
 def _ranked(view: View) -> list[tuple[str, float, float]]:
     """Legal blocks the model finds stable after removal: (name, margin, f_pull), best first."""
     report = view.margins
@@ -326,9 +361,29 @@ class Kimura2010(Strategy):
     name: str = "kimura2010"
     uses_feasibility: bool = False
     scale: float = field(default=math.nan, init=False)
+    # Blocks the force judgment stopped: at which threshold, with which neighbourhood.
+    felt_tight: dict[str, tuple[float, tuple]] = field(default_factory=dict, init=False)
+    _view: View | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.scale = self.threshold_scale
+
+    def _known_tight(self, name: str, threshold_N: float, view: View) -> bool:
+        """Whether a pull of ``name`` at ``threshold_N`` is known to be stopped.
+
+        It is when the block was stopped at a threshold as high (5 % allowed) with its
+        neighbourhood as it is: the same block under the same hold, whose load the model
+        does not see grown. Probing it anyway costs a whole attempt and tells nothing
+        (measured on kimura2010's seeds 0-1: 149 of 182 attempts were force aborts, 111 of
+        them of a block already stopped in that game, mostly at the same threshold after a
+        success elsewhere had set the scale back). A raised threshold, a model force grown
+        by a heavier load, or a removal beside the block give it its chance again.
+        """
+        felt = self.felt_tight.get(name)
+        if felt is None:
+            return False
+        felt_N, hold = felt
+        return threshold_N <= 1.05 * felt_N and hold == _neighbourhood(view, name)
 
     def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
         """The model's ranking, with the current force threshold.
@@ -337,22 +392,34 @@ class Kimura2010(Strategy):
         the world loads a little (measured in kimura2010 games: pulls of 0.068-0.094 N against
         the 0.067 N floor, retried after every success) gets its chance in a later round.
         """
+        self._view = view
         raised = self.scale / self.threshold_scale
         floor = self.floor_factor * view.loose_force_N * raised
-        return [
-            Choice(
-                m,
-                max_force_N=max(floor, self.scale * f_pull),
-                model_force_N=f_pull,
-                why=f"margin {margin:.4f} N, f_pull {f_pull:.3f} N x {self.scale:.2f}",
-            )
-            for m, margin, f_pull in _ranked(view)
-        ]
+        out = []
+        for m, margin, f_pull in _ranked(view):
+            threshold = max(floor, self.scale * f_pull)
+            if not self._known_tight(m, threshold, view):
+                out.append(
+                    Choice(
+                        m,
+                        max_force_N=threshold,
+                        model_force_N=f_pull,
+                        why=f"margin {margin:.4f} N, f_pull {f_pull:.3f} N x {self.scale:.2f}",
+                    )
+                )
+        return out
 
     def record(self, choice, outcome, *, movement_mm, peak_force_N) -> None:
-        """A success starts the next turn from the initial threshold again."""
+        """Start the next turn from the initial threshold after a success; remember a force abort.
+
+        The abort is remembered with the threshold and the neighbourhood it came under.
+        """
         if outcome == "extracted":
             self.scale = self.threshold_scale
+            self.felt_tight.pop(choice.name, None)
+        elif outcome == "aborted_force" and self._view is not None:
+            hold = _neighbourhood(self._view, choice.name)
+            self.felt_tight[choice.name] = (choice.max_force_N, hold)
 
     def next_round(self) -> bool:
         """Raise the threshold slightly (section V-C), up to ``max_scale``."""
@@ -362,8 +429,11 @@ class Kimura2010(Strategy):
         return True
 
     def state(self) -> dict:
-        """The current threshold scale."""
-        return {"threshold_scale": round(self.scale, 4)}
+        """The threshold scale, and the thresholds blocks were stopped at (N)."""
+        return {
+            "threshold_scale": round(self.scale, 4),
+            "felt_tight": {n: round(t, 4) for n, (t, _) in sorted(self.felt_tight.items())},
+        }
 
 
 # ----------------------------------------------------------------------------- ours

@@ -1,9 +1,9 @@
 """Issue 7's acceptance bars: the papers' experiments, 20 seeded trials with perception.
 
-Marked ``bar`` (not met yet, see the closing note) and ``long`` (the Wang protocol takes about
-two minutes a trial on one core, a Kimura trial ten minutes and more). Run with
-``pytest -m "bar and long" tests/jenga_play/test_experiment_bars.py``; each writes its run
-folder under pytest's tmp_path, with the report.
+Marked ``long`` (the Wang protocol takes about a minute a trial on one core, 12 minutes for
+the 20 with two workers; a Kimura trial up to fifteen), and ``bar`` where the bar is not met
+yet (see the closing note). Run with ``pytest -m long tests/jenga_play/test_experiment_bars.py``;
+each writes its run folder under pytest's tmp_path, with the report.
 """
 
 import statistics
@@ -14,7 +14,6 @@ from jenga_play.report import write_report
 from jenga_play.trials import run_trials
 
 
-@pytest.mark.bar
 @pytest.mark.long
 @pytest.mark.timeout(6 * 3600)
 def test_wang_protocol_with_wang_strategy_extracts_seven_of_eight_on_average(tmp_path):

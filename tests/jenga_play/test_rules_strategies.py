@@ -66,7 +66,17 @@ def test_wang_table_marks_aborted_blocks_until_a_neighbour_comes_out():
     rng = np.random.default_rng(0)
     view = _view(allowed=frozenset({"L3S0", "L4S2", "L6S0"}))
     first = s.choices(view, rng)
-    assert [c.name for c in first] == ["L6S0", "L4S2", "L3S0"]  # untried: from the top down
+    # Untried: from level 1 up (each under the load it was built with), level 0 last.
+    assert [c.name for c in first] == ["L3S0", "L4S2", "L6S0"]
+    top_down = Wang2009(order="top_down").choices(_view(allowed=view.allowed | {"L0S2"}), rng)
+    assert [c.name for c in top_down] == ["L6S0", "L4S2", "L3S0", "L0S2"]
+    assert [c.name for c in s.choices(_view(allowed=frozenset({"L0S2", "L1S0"})), rng)] == [
+        "L1S0",
+        "L0S2",
+    ]
+    # The table's bookkeeping, on the top-down order.
+    s = Wang2009(order="top_down")
+    first = s.choices(view, rng)
     assert all(c.max_motion_mm == s.default_threshold_mm for c in first)
     s.record(first[0], "aborted_motion", movement_mm=1.4, peak_force_N=0.2)
     names = [c.name for c in s.choices(view, rng)]
@@ -91,7 +101,7 @@ def test_wang_table_marks_aborted_blocks_until_a_neighbour_comes_out():
 def test_wang_removal_frees_marked_neighbours():
     s = Wang2009()
     view = _view(allowed=frozenset({"L5S0", "L6S0"}))
-    c5, c6 = s.choices(view, np.random.default_rng(0))[::-1]
+    c5, c6 = s.choices(view, np.random.default_rng(0))
     s.record(c5, "aborted_motion", movement_mm=1.2, peak_force_N=0.2)
     assert not s.table["L5S0"].removable
     s.record(c6, "extracted", movement_mm=0.1, peak_force_N=0.1)
@@ -147,6 +157,32 @@ def test_kimura_raises_the_floor_of_the_blocks_it_calls_loose_too():
         pass
     after = {c.name: c.max_force_N for c in s.choices(view, np.random.default_rng(0))}
     assert after[loose[0].name] == pytest.approx(floor * s.max_scale / s.threshold_scale)
+
+
+def test_kimura_does_not_probe_a_tight_block_again_at_a_threshold_it_was_stopped_at():
+    s = Kimura2010()
+    view = _view(12)
+    rng = np.random.default_rng(0)
+    first = s.choices(view, rng)[0]
+    level = int(first.name[1 : first.name.index("S")])
+    s.record(first, "aborted_force", movement_mm=None, peak_force_N=1.0)
+    assert first.name not in [c.name for c in s.choices(view, rng)]
+    assert s.state()["felt_tight"] == {first.name: pytest.approx(first.max_force_N, abs=1e-4)}
+    # A block placed on top loads it a little (its model force grows under 5 %): skipped.
+    occ = [list(r) for r in full_occupancy(12)] + [[0, 1, 0]]
+    assert first.name not in [c.name for c in s.choices(View(tuple(map(tuple, occ))), rng)]
+    # A block taken beside it (the level above) changes its hold: probed again.
+    taken = [list(r) for r in full_occupancy(12)]
+    taken[level + 1][1] = 0
+    assert first.name in [c.name for c in s.choices(View(tuple(map(tuple, taken))), rng)]
+    # So is it under a raised threshold; a success elsewhere sets the scale back, and it is
+    # skipped again; its own success clears the memory of it.
+    assert s.next_round()
+    assert first.name in [c.name for c in s.choices(view, rng)]
+    s.record(Choice("L5S1"), "extracted", movement_mm=None, peak_force_N=0.1)
+    assert first.name not in [c.name for c in s.choices(view, rng)]
+    s.record(first, "extracted", movement_mm=None, peak_force_N=0.1)
+    assert s.felt_tight == {}
 
 
 def test_combined_carries_what_a_probe_felt_to_the_level_mates():
