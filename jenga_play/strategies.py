@@ -313,13 +313,13 @@ def _neighbourhood(view: View, name: str) -> tuple:
     A removal there changes what holds the block and what it holds up; further up, a
     removal or a block placed on top changes its load, and its model force with it.
     """
-    level, _ = parse_block_name(name)
-    return tuple(
-        (lv, s)
-        for lv in range(max(level - 1, 0), min(level + 2, len(view.occupancy)))
-        for s, v in enumerate(view.occupancy[lv])
-        if not v
-    )
+    occ = view.occupancy
+
+    def hole(n: str) -> bool:
+        lv, s = parse_block_name(n)
+        return lv < len(occ) and not occ[lv][s]
+
+    return tuple(n for n in _neighbours(name) if hole(n))
 
 
 def _ranked(view: View) -> list[tuple[str, float, float]]:
