@@ -1586,6 +1586,18 @@ def place_on_top(
     return result
 
 
+#: Clearance of a carried block's underside over the top; the hand climbs again (up to
+#: ``_CARRY_CLIMBS`` times) when the block hangs more than ``_CARRY_SLACK_M`` short of it.
+_CARRY_CLEARANCE_M = 0.006
+_CARRY_SLACK_M = 0.001
+_CARRY_CLIMBS = 3
+
+
+def _underside_z(world: JengaWorld, body: int) -> float:
+    """The lowest point of a block (its bounding box is exact for a box shape)."""
+    return float(world.client.getAABB(body)[0][2])
+
+
 def _rests_at_level(robot: Robot, name: str, level: int) -> bool:
     """Whether block ``name`` lies within half a block height of ``level``'s middle."""
     h = robot.world.spec.block_height_m
@@ -1660,6 +1672,19 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
         with w.left_alone():
             if here[2] < carry_z:
                 robot.move_line([here[0], here[1], carry_z], cfg.near_speed_mps, monitor=rec)
+            # The block can slip down in the jaws while the hand climbs (measured: 6.6 mm over
+            # a 43 mm climb, which carried it into the top level of a 22-level tower, a
+            # fall): it is taken 6 mm over the top from where it really hangs now.
+            for _ in range(_CARRY_CLIMBS):
+                short = robot.tower_top_z() + _CARRY_CLEARANCE_M - _underside_z(w, body)
+                if short <= _CARRY_SLACK_M:
+                    break
+                here = robot.tcp()
+                carry_z = here[2] + short
+                robot.move_line([here[0], here[1], carry_z], cfg.near_speed_mps, monitor=rec)
+            tcp_now, hand_now = arm.tcp_pose()
+            in_hand = hand_now.T @ (w.block_pose(name)[0] - tcp_now)
+            tcp_at = target - hand_then @ in_hand
             robot.move_line(
                 [tcp_at[0], tcp_at[1], carry_z],
                 cfg.carry_speed_mps,

@@ -322,6 +322,26 @@ def _neighbourhood(view: View, name: str) -> tuple:
     return tuple(n for n in _neighbours(name) if hole(n))
 
 
+def _known_tight(
+    felt_tight: dict[str, tuple[float, tuple]], name: str, threshold_N: float, view: View
+) -> bool:
+    """Whether a pull of ``name`` at ``threshold_N`` is known to be stopped.
+
+    It is when the block was stopped at a threshold as high (5 % allowed) with its
+    neighbourhood as it is: the same block under the same hold, whose load the model does not
+    see grown. Probing it anyway costs a whole attempt and tells nothing (measured on
+    kimura2010's seeds 0-1: 149 of 182 attempts were force aborts, 111 of them of a block
+    already stopped in that game, mostly at the same threshold after a success elsewhere had
+    set the scale back). A raised threshold, a model force grown by a heavier load, or a
+    removal beside the block give it its chance again.
+    """
+    felt = felt_tight.get(name)
+    if felt is None:
+        return False
+    felt_N, hold = felt
+    return threshold_N <= 1.05 * felt_N and hold == _neighbourhood(view, name)
+
+
 def _ranked(view: View) -> list[tuple[str, float, float]]:
     """Legal blocks the model finds stable after removal: (name, margin, f_pull), best first."""
     report = view.margins
@@ -368,23 +388,6 @@ class Kimura2010(Strategy):
     def __post_init__(self) -> None:
         self.scale = self.threshold_scale
 
-    def _known_tight(self, name: str, threshold_N: float, view: View) -> bool:
-        """Whether a pull of ``name`` at ``threshold_N`` is known to be stopped.
-
-        It is when the block was stopped at a threshold as high (5 % allowed) with its
-        neighbourhood as it is: the same block under the same hold, whose load the model
-        does not see grown. Probing it anyway costs a whole attempt and tells nothing
-        (measured on kimura2010's seeds 0-1: 149 of 182 attempts were force aborts, 111 of
-        them of a block already stopped in that game, mostly at the same threshold after a
-        success elsewhere had set the scale back). A raised threshold, a model force grown
-        by a heavier load, or a removal beside the block give it its chance again.
-        """
-        felt = self.felt_tight.get(name)
-        if felt is None:
-            return False
-        felt_N, hold = felt
-        return threshold_N <= 1.05 * felt_N and hold == _neighbourhood(view, name)
-
     def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
         """The model's ranking, with the current force threshold.
 
@@ -398,7 +401,7 @@ class Kimura2010(Strategy):
         out = []
         for m, margin, f_pull in _ranked(view):
             threshold = max(floor, self.scale * f_pull)
-            if not self._known_tight(m, threshold, view):
+            if not _known_tight(self.felt_tight, m, threshold, view):
                 out.append(
                     Choice(
                         m,
@@ -458,10 +461,11 @@ class Combined(Strategy):
         18-level tower's level 3, 0.35 N for its mate carrying 1.1 N).
     floor_factor : float
         The threshold is never below this times ``mu m g`` (what a block carrying nothing
-        pulls with, plus the hand's start-up transient).
+        pulls with, plus the hand's start-up transient), raised with the scale.
     raise_factor, max_scale : float
         When every candidate was aborted, the scale grows by ``raise_factor`` up to
-        ``max_scale``.
+        ``max_scale``. A block the force judgment stopped is not offered again while its
+        threshold is no higher and the holes around it are as they were (as Kimura2010).
     motion_mm : float
         Abort when the tower's top moves more than this.
     """
@@ -475,6 +479,10 @@ class Combined(Strategy):
     uses_feasibility: bool = True
     scale: float = field(default=math.nan, init=False)
     felt: dict[str, str] = field(default_factory=dict, init=False)
+    # As Kimura2010's: blocks the force judgment stopped, at which threshold, with which
+    # neighbourhood; they are not probed again while that still holds.
+    felt_tight: dict[str, tuple[float, tuple]] = field(default_factory=dict, init=False)
+    _view: View | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.scale = self.threshold_scale
@@ -494,8 +502,14 @@ class Combined(Strategy):
         return 1
 
     def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
-        """Evidence first, then the model's margin."""
-        floor = self.floor_factor * view.loose_force_N
+        """Evidence first, then the model's margin; blocks known to stop are left out.
+
+        The threshold is Kimura et al.'s (a raise lifts the floor too), but the motion
+        monitor aborts as well.
+        """
+        self._view = view
+        raised = self.scale / self.threshold_scale
+        floor = self.floor_factor * view.loose_force_N * raised
         ranked = _ranked(view)
         order = {m: i for i, (m, _, _) in enumerate(ranked)}
         # Among blocks nothing is known of, sides before centres: a tight side's pull stops
@@ -506,24 +520,33 @@ class Combined(Strategy):
             ranked,
             key=lambda r: (self._prior(r[0]), parse_block_name(r[0])[1] == 1, order[r[0]]),
         )
-        return [
-            Choice(
-                m,
-                max_force_N=max(floor, self.scale * f_pull),
-                max_motion_mm=self.motion_mm,
-                model_force_N=f_pull,
-                why=f"prior {self._prior(m)}, margin {margin:.4f} N, f_pull x {self.scale:.2f}",
+        out = []
+        for m, margin, f_pull in rows:
+            threshold = max(floor, self.scale * f_pull)
+            if _known_tight(self.felt_tight, m, threshold, view):
+                continue
+            out.append(
+                Choice(
+                    m,
+                    max_force_N=threshold,
+                    max_motion_mm=self.motion_mm,
+                    model_force_N=f_pull,
+                    why=f"prior {self._prior(m)}, margin {margin:.4f} N, f_pull x {self.scale:.2f}",
+                )
             )
-            for m, margin, f_pull in rows
-        ]
+        return out
 
     def record(self, choice, outcome, *, movement_mm, peak_force_N) -> None:
-        """Remember what the probe felt."""
+        """Remember what the probe felt, and where the force judgment stopped it."""
         if outcome == "extracted":
             self.felt[choice.name] = "loose"
+            self.felt_tight.pop(choice.name, None)
             self.scale = self.threshold_scale
         elif outcome == "aborted_force":
             self.felt[choice.name] = "tight"
+            if self._view is not None:
+                hold = _neighbourhood(self._view, choice.name)
+                self.felt_tight[choice.name] = (choice.max_force_N, hold)
 
     def next_round(self) -> bool:
         """Allow a little more force, up to ``max_scale``."""
@@ -533,8 +556,12 @@ class Combined(Strategy):
         return True
 
     def state(self) -> dict:
-        """The force scale and what the probes felt."""
-        return {"threshold_scale": round(self.scale, 4), "felt": dict(sorted(self.felt.items()))}
+        """The force scale, what the probes felt, and the thresholds blocks stopped at (N)."""
+        return {
+            "threshold_scale": round(self.scale, 4),
+            "felt": dict(sorted(self.felt.items())),
+            "felt_tight": {n: round(t, 4) for n, (t, _) in sorted(self.felt_tight.items())},
+        }
 
 
 # ----------------------------------------------------------------------------- baseline

@@ -201,6 +201,26 @@ def test_combined_carries_what_a_probe_felt_to_the_level_mates():
     assert all(math.isfinite(c.max_force_N) for c in s.choices(view, rng))
 
 
+def test_combined_does_not_probe_a_tight_block_again_until_its_hold_or_threshold_changes():
+    s = Combined()
+    view = _view(12)
+    rng = np.random.default_rng(0)
+    first = s.choices(view, rng)[0]
+    level = int(first.name[1 : first.name.index("S")])
+    s.record(first, "aborted_force", movement_mm=None, peak_force_N=1.0)
+    assert first.name not in [c.name for c in s.choices(view, rng)]
+    assert s.state()["felt_tight"] == {first.name: pytest.approx(first.max_force_N, abs=1e-4)}
+    taken = [list(r) for r in full_occupancy(12)]
+    taken[level + 1][1] = 0
+    assert first.name in [c.name for c in s.choices(View(tuple(map(tuple, taken))), rng)]
+    # A raise lifts its threshold (and the floor) past the one it stopped at.
+    assert s.next_round()
+    again = {c.name: c for c in s.choices(view, rng)}
+    assert again[first.name].max_force_N == pytest.approx(first.max_force_N * s.raise_factor)
+    s.record(first, "extracted", movement_mm=0.1, peak_force_N=0.1)
+    assert s.felt_tight == {} and s.scale == pytest.approx(s.threshold_scale)
+
+
 def test_random_strategy_is_seeded_and_legal():
     view = _view(9)
     a = [c.name for c in RandomLegal().choices(view, np.random.default_rng(3))]

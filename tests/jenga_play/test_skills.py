@@ -347,6 +347,42 @@ def test_a_side_block_goes_on_beside_the_centre_above_the_home_height():
         robot.close()
 
 
+def test_a_block_that_slips_in_the_jaws_while_the_hand_climbs_is_still_carried_over_the_top():
+    """In a kimura2010 game the block slipped 6.6 mm down in the jaws while the hand climbed
+    over a 22-level top, and was carried into the top level (5-7 mm: a fall). Here it is made
+    to slip 7 mm once the climb has begun: the hand climbs again from where it really hangs."""
+    robot = Robot.build(TowerSpec(levels=22), seed=0, dispersion=None, parked=["L19S1"])
+    w = robot.world
+    slipped = []
+
+    def slip() -> None:
+        if robot.held is None or slipped:
+            return
+        z = robot.arm.tcp_pose()[0][2]
+        if not hasattr(slip, "z0"):
+            slip.z0 = z
+        elif z > slip.z0 + 0.01:
+            body = w.block_ids["L19S1"]
+            pos, orn = w.client.getBasePositionAndOrientation(body)
+            w.client.resetBasePositionAndOrientation(body, [pos[0], pos[1], pos[2] - 0.007], orn)
+            slipped.append(z)
+
+    w.step_hooks.append(slip)
+    try:
+        w.set_reference()
+        r = place_on_top(robot, "L19S1", level=22, slot=1)
+        assert slipped
+        assert r.outcome == "placed", r.reason
+        moved = max(
+            np.linalg.norm(w.block_pose(n)[0] - w.reference[n][0])
+            for n in w.present
+            if parse_block_name(n)[0] == 21
+        )
+        assert moved < 0.001  # measured 0.43 mm (7 mm, knocked, before the second climb)
+    finally:
+        robot.close()
+
+
 def test_a_block_left_sticking_out_turns_its_neighbours_grip_to_their_other_end():
     """L2S1 left 20 mm out (an aborted centre pull) is in the jaws' way at L2S0's end there."""
     robot = Robot.build(TowerSpec(levels=5), seed=0)
