@@ -27,6 +27,7 @@ first choice; when it cannot, no candidate is left and the game is over.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -358,7 +359,73 @@ def _ranked(view: View) -> list[tuple[str, float, float]]:
 
 
 @dataclass
-class Kimura2010(Strategy):
+class _ForceJudgment(Strategy):
+    """Kimura et al.'s force threshold and its raises, with the memory of stopped blocks.
+
+    What :class:`Kimura2010` and :class:`Combined` share: a pull is aborted above
+    ``max(floor, scale * f_pull)``, the floor ``floor_factor * mu m g`` raised with the scale;
+    when every candidate of a turn was aborted the scale grows by ``raise_factor`` up to
+    ``max_scale``, and a success sets it back. A block the force judgment stopped is left out
+    while :func:`_known_tight` holds for it.
+    """
+
+    threshold_scale: float = 0.5
+    floor_factor: float = 2.5
+    raise_factor: float = 1.2
+    max_scale: float = 1.2
+    scale: float = field(default=math.nan, init=False)
+    # Blocks the force judgment stopped: at which threshold, with which neighbourhood.
+    felt_tight: dict[str, tuple[float, tuple]] = field(default_factory=dict, init=False)
+    _view: View | None = field(default=None, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.scale = self.threshold_scale
+
+    def _thresholds(self, view: View, rows: Iterable[tuple]) -> Iterator[tuple[tuple, float]]:
+        """``(row, threshold)`` for each ``(name, margin, f_pull, ...)`` row not known to stop.
+
+        A raise lifts the whole threshold, the floor too: a block the model calls loose but
+        the world loads a little (measured in kimura2010 games: pulls of 0.068-0.094 N against
+        the 0.067 N floor, retried after every success) gets its chance in a later round.
+        """
+        self._view = view
+        raised = self.scale / self.threshold_scale
+        floor = self.floor_factor * view.loose_force_N * raised
+        for row in rows:
+            threshold = max(floor, self.scale * row[2])
+            if not _known_tight(self.felt_tight, row[0], threshold, view):
+                yield row, threshold
+
+    def _remember(self, choice: Choice, outcome: str) -> None:
+        """Learn from an attempt's outcome.
+
+        A success sets the scale back and forgets the block; a force abort is remembered
+        with the threshold and the neighbourhood it came under.
+        """
+        if outcome == "extracted":
+            self.scale = self.threshold_scale
+            self.felt_tight.pop(choice.name, None)
+        elif outcome == "aborted_force" and self._view is not None:
+            hold = _neighbourhood(self._view, choice.name)
+            self.felt_tight[choice.name] = (choice.max_force_N, hold)
+
+    def next_round(self) -> bool:
+        """Raise the threshold slightly (Kimura et al.'s section V-C), up to ``max_scale``."""
+        if self.scale >= self.max_scale - 1e-9:
+            return False
+        self.scale = min(self.max_scale, self.scale * self.raise_factor)
+        return True
+
+    def state(self) -> dict:
+        """The threshold scale, and the thresholds blocks were stopped at (N)."""
+        return {
+            "threshold_scale": round(self.scale, 4),
+            "felt_tight": {n: round(t, 4) for n, (t, _) in sorted(self.felt_tight.items())},
+        }
+
+
+@dataclass
+class Kimura2010(_ForceJudgment):
     """Kimura et al.'s force-threshold judgment on the static model's ranked candidates.
 
     Parameters
@@ -374,74 +441,29 @@ class Kimura2010(Strategy):
         The scale is never raised beyond this; then no candidate is left.
     """
 
-    threshold_scale: float = 0.5
-    floor_factor: float = 2.5
-    raise_factor: float = 1.2
-    max_scale: float = 1.2
     name: str = "kimura2010"
     uses_feasibility: bool = False
-    scale: float = field(default=math.nan, init=False)
-    # Blocks the force judgment stopped: at which threshold, with which neighbourhood.
-    felt_tight: dict[str, tuple[float, tuple]] = field(default_factory=dict, init=False)
-    _view: View | None = field(default=None, init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        self.scale = self.threshold_scale
 
     def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
-        """The model's ranking, with the current force threshold.
-
-        A raise lifts the whole threshold, the floor too: a block the model calls loose but
-        the world loads a little (measured in kimura2010 games: pulls of 0.068-0.094 N against
-        the 0.067 N floor, retried after every success) gets its chance in a later round.
-        """
-        self._view = view
-        raised = self.scale / self.threshold_scale
-        floor = self.floor_factor * view.loose_force_N * raised
-        out = []
-        for m, margin, f_pull in _ranked(view):
-            threshold = max(floor, self.scale * f_pull)
-            if not _known_tight(self.felt_tight, m, threshold, view):
-                out.append(
-                    Choice(
-                        m,
-                        max_force_N=threshold,
-                        model_force_N=f_pull,
-                        why=f"margin {margin:.4f} N, f_pull {f_pull:.3f} N x {self.scale:.2f}",
-                    )
-                )
-        return out
+        """The model's ranking, with the current force threshold."""
+        return [
+            Choice(
+                m,
+                max_force_N=threshold,
+                model_force_N=f_pull,
+                why=f"margin {margin:.4f} N, f_pull {f_pull:.3f} N x {self.scale:.2f}",
+            )
+            for (m, margin, f_pull), threshold in self._thresholds(view, _ranked(view))
+        ]
 
     def record(self, choice, outcome, *, movement_mm, peak_force_N) -> None:
-        """Start the next turn from the initial threshold after a success; remember a force abort.
-
-        The abort is remembered with the threshold and the neighbourhood it came under.
-        """
-        if outcome == "extracted":
-            self.scale = self.threshold_scale
-            self.felt_tight.pop(choice.name, None)
-        elif outcome == "aborted_force" and self._view is not None:
-            hold = _neighbourhood(self._view, choice.name)
-            self.felt_tight[choice.name] = (choice.max_force_N, hold)
-
-    def next_round(self) -> bool:
-        """Raise the threshold slightly (section V-C), up to ``max_scale``."""
-        if self.scale >= self.max_scale - 1e-9:
-            return False
-        self.scale = min(self.max_scale, self.scale * self.raise_factor)
-        return True
-
-    def state(self) -> dict:
-        """The threshold scale, and the thresholds blocks were stopped at (N)."""
-        return {
-            "threshold_scale": round(self.scale, 4),
-            "felt_tight": {n: round(t, 4) for n, (t, _) in sorted(self.felt_tight.items())},
-        }
+        """Start again from the initial threshold after a success; remember a force abort."""
+        self._remember(choice, outcome)
 
 
 # ----------------------------------------------------------------------------- ours
 @dataclass
-class Combined(Strategy):
+class Combined(_ForceJudgment):
     """Margins and feasibility rank; force and motion abort; probes teach the level-mates.
 
     In a real (dispersed) tower a level's load goes through its thickest blocks: either the
@@ -477,15 +499,7 @@ class Combined(Strategy):
     motion_mm: float = 1.5
     name: str = "combined"
     uses_feasibility: bool = True
-    scale: float = field(default=math.nan, init=False)
     felt: dict[str, str] = field(default_factory=dict, init=False)
-    # As Kimura2010's: blocks the force judgment stopped, at which threshold, with which
-    # neighbourhood; they are not probed again while that still holds.
-    felt_tight: dict[str, tuple[float, tuple]] = field(default_factory=dict, init=False)
-    _view: View | None = field(default=None, init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        self.scale = self.threshold_scale
 
     def _prior(self, name: str) -> int:
         """0: known or inferred loose, 1: no evidence, 2: inferred tight, 3: felt tight."""
@@ -507,9 +521,6 @@ class Combined(Strategy):
         The threshold is Kimura et al.'s (a raise lifts the floor too), but the motion
         monitor aborts as well.
         """
-        self._view = view
-        raised = self.scale / self.threshold_scale
-        floor = self.floor_factor * view.loose_force_N * raised
         ranked = _ranked(view)
         order = {m: i for i, (m, _, _) in enumerate(ranked)}
         # Among blocks nothing is known of, sides before centres: a tight side's pull stops
@@ -520,48 +531,28 @@ class Combined(Strategy):
             ranked,
             key=lambda r: (self._prior(r[0]), parse_block_name(r[0])[1] == 1, order[r[0]]),
         )
-        out = []
-        for m, margin, f_pull in rows:
-            threshold = max(floor, self.scale * f_pull)
-            if _known_tight(self.felt_tight, m, threshold, view):
-                continue
-            out.append(
-                Choice(
-                    m,
-                    max_force_N=threshold,
-                    max_motion_mm=self.motion_mm,
-                    model_force_N=f_pull,
-                    why=f"prior {self._prior(m)}, margin {margin:.4f} N, f_pull x {self.scale:.2f}",
-                )
+        return [
+            Choice(
+                m,
+                max_force_N=threshold,
+                max_motion_mm=self.motion_mm,
+                model_force_N=f_pull,
+                why=f"prior {self._prior(m)}, margin {margin:.4f} N, f_pull x {self.scale:.2f}",
             )
-        return out
+            for (m, margin, f_pull), threshold in self._thresholds(view, rows)
+        ]
 
     def record(self, choice, outcome, *, movement_mm, peak_force_N) -> None:
         """Remember what the probe felt, and where the force judgment stopped it."""
         if outcome == "extracted":
             self.felt[choice.name] = "loose"
-            self.felt_tight.pop(choice.name, None)
-            self.scale = self.threshold_scale
         elif outcome == "aborted_force":
             self.felt[choice.name] = "tight"
-            if self._view is not None:
-                hold = _neighbourhood(self._view, choice.name)
-                self.felt_tight[choice.name] = (choice.max_force_N, hold)
-
-    def next_round(self) -> bool:
-        """Allow a little more force, up to ``max_scale``."""
-        if self.scale >= self.max_scale - 1e-9:
-            return False
-        self.scale = min(self.max_scale, self.scale * self.raise_factor)
-        return True
+        self._remember(choice, outcome)
 
     def state(self) -> dict:
         """The force scale, what the probes felt, and the thresholds blocks stopped at (N)."""
-        return {
-            "threshold_scale": round(self.scale, 4),
-            "felt": dict(sorted(self.felt.items())),
-            "felt_tight": {n: round(t, 4) for n, (t, _) in sorted(self.felt_tight.items())},
-        }
+        return {**super().state(), "felt": dict(sorted(self.felt.items()))}
 
 
 # ----------------------------------------------------------------------------- baseline

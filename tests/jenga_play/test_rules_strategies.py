@@ -159,22 +159,28 @@ def test_kimura_raises_the_floor_of_the_blocks_it_calls_loose_too():
     assert after[loose[0].name] == pytest.approx(floor * s.max_scale / s.threshold_scale)
 
 
-def test_kimura_does_not_probe_a_tight_block_again_at_a_threshold_it_was_stopped_at():
-    s = Kimura2010()
-    view = _view(12)
-    rng = np.random.default_rng(0)
+def _stop_the_first_choice(s, view, rng):
+    """Stop a strategy's first choice by force; check it is skipped until a removal beside it."""
     first = s.choices(view, rng)[0]
     level = int(first.name[1 : first.name.index("S")])
     s.record(first, "aborted_force", movement_mm=None, peak_force_N=1.0)
     assert first.name not in [c.name for c in s.choices(view, rng)]
     assert s.state()["felt_tight"] == {first.name: pytest.approx(first.max_force_N, abs=1e-4)}
-    # A block placed on top loads it a little (its model force grows under 5 %): skipped.
-    occ = [list(r) for r in full_occupancy(12)] + [[0, 1, 0]]
-    assert first.name not in [c.name for c in s.choices(View(tuple(map(tuple, occ))), rng)]
     # A block taken beside it (the level above) changes its hold: probed again.
     taken = [list(r) for r in full_occupancy(12)]
     taken[level + 1][1] = 0
     assert first.name in [c.name for c in s.choices(View(tuple(map(tuple, taken))), rng)]
+    return first
+
+
+def test_kimura_does_not_probe_a_tight_block_again_at_a_threshold_it_was_stopped_at():
+    s = Kimura2010()
+    view = _view(12)
+    rng = np.random.default_rng(0)
+    first = _stop_the_first_choice(s, view, rng)
+    # A block placed on top loads it a little (its model force grows under 5 %): skipped.
+    occ = [list(r) for r in full_occupancy(12)] + [[0, 1, 0]]
+    assert first.name not in [c.name for c in s.choices(View(tuple(map(tuple, occ))), rng)]
     # So is it under a raised threshold; a success elsewhere sets the scale back, and it is
     # skipped again; its own success clears the memory of it.
     assert s.next_round()
@@ -205,14 +211,7 @@ def test_combined_does_not_probe_a_tight_block_again_until_its_hold_or_threshold
     s = Combined()
     view = _view(12)
     rng = np.random.default_rng(0)
-    first = s.choices(view, rng)[0]
-    level = int(first.name[1 : first.name.index("S")])
-    s.record(first, "aborted_force", movement_mm=None, peak_force_N=1.0)
-    assert first.name not in [c.name for c in s.choices(view, rng)]
-    assert s.state()["felt_tight"] == {first.name: pytest.approx(first.max_force_N, abs=1e-4)}
-    taken = [list(r) for r in full_occupancy(12)]
-    taken[level + 1][1] = 0
-    assert first.name in [c.name for c in s.choices(View(tuple(map(tuple, taken))), rng)]
+    first = _stop_the_first_choice(s, view, rng)
     # A raise lifts its threshold (and the floor) past the one it stopped at.
     assert s.next_round()
     again = {c.name: c for c in s.choices(view, rng)}
