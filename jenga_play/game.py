@@ -82,7 +82,10 @@ class GameConfig:
     max_attempts, max_turns : int
         Limits of one game (a turn is one block out, by either player).
     max_wall_s : float
-        Wall-time limit of one game; the game ends (not collapsed) when it is reached.
+        Wall-time limit of one game; the game ends (not collapsed) when it is reached. An
+        attempt, or a look and an attempt, is started only while as much time is left as
+        the longest of its kind has taken in this game, so that a game ends within the limit
+        rather than past it.
     judge_s : float
         How long the tower is watched after each attempt before it is judged.
     max_rounds : int
@@ -337,6 +340,9 @@ class Game:
             # after a look: the next skill turns it where it needs it anyway.
             self._perception_config = PerceptionConfig(look_seed=seed, return_to_start=False)
         self._started = 0.0
+        # The longest look and attempt so far: what the next one must have left to start.
+        self._longest_look_s = 0.0
+        self._longest_attempt_s = 0.0
         self._opponent = None
         if config.opponent is not None:
             from jenga_play.opponents import make_opponent
@@ -409,15 +415,33 @@ class Game:
     def _elapsed(self) -> float:
         return time.perf_counter() - self._started
 
-    def _out_of_budget(self) -> str | None:
+    def _out_of_budget(self, *, reserve_s: float = 0.0) -> str | None:
+        """Why the game must end now, or None; ``reserve_s`` is what the next step needs."""
         r, c = self.result, self.config
         if r.attempts >= c.max_attempts:
             return f"attempt limit ({c.max_attempts}) reached"
         if r.extracted + r.opponent_moves >= c.max_turns:
             return f"turn limit ({c.max_turns}) reached"
-        if self._elapsed() >= c.max_wall_s:
+        left_s = c.max_wall_s - self._elapsed()
+        if left_s <= 0:
             return f"wall-time limit ({c.max_wall_s:.0f} s) reached"
+        if left_s <= reserve_s:
+            # Checked only between attempts, the limit let two kimura2010 trials run 4 and
+            # 10 s past 15 minutes (an extraction with its placement takes about 25 s).
+            return (
+                f"wall-time limit ({c.max_wall_s:.0f} s) reached: {left_s:.0f} s left, "
+                f"less than the {reserve_s:.0f} s the longest turn of this game took"
+            )
         return None
+
+    def _timed(self, kind: str, fn, *args):
+        """Run ``fn(*args)`` and keep the longest wall time of its ``kind``."""
+        t0 = time.perf_counter()
+        try:
+            return fn(*args)
+        finally:
+            attr = f"_longest_{kind}_s"
+            setattr(self, attr, max(getattr(self, attr), time.perf_counter() - t0))
 
     def _judge(self, result_collapsed: bool, own: str | None = None) -> tuple[bool, str, bool]:
         """Watch the tower and say whether it has collapsed, why, and whether ``own`` fell.
@@ -632,7 +656,7 @@ class Game:
         """One turn of the robot: a block out (None) or why the game ends."""
         cfg = self.config
         if cfg.perceive_every_turn or self.occupancy is None:
-            self.perceive()
+            self._timed("look", self.perceive)
         assert self.occupancy is not None
         view = View(
             tuple(tuple(row) for row in self.occupancy),
@@ -644,7 +668,7 @@ class Game:
         tried: set[str] = set()
         rounds = 0
         while True:
-            stop = self._out_of_budget()
+            stop = self._out_of_budget(reserve_s=self._longest_attempt_s)
             if stop:
                 return stop
             choices = [c for c in self.strategy.choices(view, self.rng) if c.name not in tried]
@@ -656,7 +680,7 @@ class Game:
                 return "no candidate left"
             choice = choices[0]
             tried.add(choice.name)
-            outcome, collapsed = self._attempt(choice, view)
+            outcome, collapsed = self._timed("attempt", self._attempt, choice, view)
             if collapsed:
                 self.result.collapsed = True
                 self.result.loser = "robot"
@@ -736,7 +760,10 @@ class Game:
                 if self._opponent is not None:
                     robot_moves = not robot_moves
                 if end is None:
-                    end = self._out_of_budget()
+                    end = self._out_of_budget(
+                        reserve_s=self._longest_look_s * self.config.perceive_every_turn
+                        + self._longest_attempt_s
+                    )
             if end == "no candidate left" and self._opponent is not None and r.loser is None:
                 r.loser = "robot"
             if end == "no candidate left" and self.occupancy is not None:

@@ -82,6 +82,33 @@ def test_a_short_game_extracts_places_aborts_and_logs_every_attempt():
     json.dumps(records)  # every record is JSON
 
 
+def test_a_game_starts_no_attempt_it_has_not_the_time_left_to_finish(monkeypatch):
+    """Checked only between attempts, the wall-time limit let trials end past it (910 s of a
+    900 s limit): an attempt starts only while as much time is left as the longest took."""
+    from jenga_play import game as game_mod
+
+    now = [0.0]
+    monkeypatch.setattr(game_mod, "time", types.SimpleNamespace(perf_counter=lambda: now[0]))
+    took = iter([30.0, 40.0, 10.0, 10.0])
+
+    def attempt(self, choice, view):
+        self.result.attempts += 1
+        now[0] += next(took)
+        return "aborted_force", False
+
+    monkeypatch.setattr(Game, "_attempt", attempt)
+    config = GameConfig(levels=6, perception="truth", max_wall_s=100.0)
+    strategy = _Scripted([Choice(f"L{lv}S0", max_force_N=0.1) for lv in (1, 2, 3, 4)])
+    game = Game(build_robot(config, 1), strategy, config, seed=1)
+    result = game.play()
+    # 30 s, then 40 s (30 s left at 70 s): a third attempt as long as the second would end
+    # at 110 s, past the limit, so it is not started.
+    assert result.attempts == 2, result.end_reason
+    assert result.wall_s == pytest.approx(70.0)
+    assert result.end_reason.startswith("wall-time limit (100 s) reached: 30 s left")
+    assert not result.collapsed
+
+
 @pytest.mark.parametrize("renamed", [False, True], ids=["old-name", "slot-name"])
 def test_a_block_that_falls_off_while_being_placed_is_not_the_tower_falling(monkeypatch, renamed):
     """Jenga's rules do not judge the block being moved: the hand lets it drop beside the
