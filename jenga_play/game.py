@@ -34,8 +34,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from jenga_play import skills
+from jenga_play.drag_watch import DragWatch, DragWatchConfig, TruthDragWatch
 from jenga_play.feasibility import FeasibilityConfig, FeasibilityPlanner
-from jenga_play.pull_watch import PullWatch, PullWatchConfig, TruthWatch
+from jenga_play.pull_watch import AnyWatch, PullWatch, PullWatchConfig, TruthWatch
 from jenga_play.rules import place_slot, top_level
 from jenga_play.skills import Robot, SkillConfig, SkillError
 from jenga_play.strategies import Choice, Strategy, View, make_strategy
@@ -99,6 +100,8 @@ class GameConfig:
         level's sides along (measured: a level-0 centre push felled the 18-level tower).
     pull_watch : PullWatchConfig
         The overhead camera during pulls.
+    drag_watch : DragWatchConfig
+        The side camera during pulls whose choice has a drag threshold.
     feasibility : FeasibilityConfig
         The Removal Feasibility Planner.
     skills : SkillConfig
@@ -123,6 +126,7 @@ class GameConfig:
     lowest_level: int = 1
     belief: str = "vote"
     pull_watch: PullWatchConfig = field(default_factory=PullWatchConfig)
+    drag_watch: DragWatchConfig = field(default_factory=DragWatchConfig)
     feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
     skills: SkillConfig = field(default_factory=SkillConfig)
     opponent: str | None = None
@@ -495,6 +499,7 @@ class Game:
             "motion_threshold_mm": (
                 None if math.isinf(choice.max_motion_mm) else choice.max_motion_mm
             ),
+            "drag_threshold_mm": None if math.isinf(choice.max_drag_mm) else choice.max_drag_mm,
             "model_force_N": choice.model_force_N,
             "why": choice.why,
             "placed": False,
@@ -533,12 +538,30 @@ class Game:
             )
         else:
             watch = TruthWatch(w, choice.max_motion_mm, config=cfg.pull_watch)
+        drag = None
+        should_abort = watch
+        if math.isfinite(choice.max_drag_mm):
+            if cfg.perception == "vision":
+                drag = DragWatch(
+                    w,
+                    choice.name,
+                    choice.max_drag_mm,
+                    config=cfg.drag_watch,
+                    rng=np.random.default_rng([self.seed, r.attempts, 5]),
+                )
+            else:
+                drag = TruthDragWatch(w, choice.name, choice.max_drag_mm, config=cfg.drag_watch)
+            should_abort = AnyWatch(watch, drag)
+
         try:
             result = skills.extract(
                 robot,
                 choice.name,
                 max_force_N=choice.max_force_N,
-                should_abort=watch,
+                should_abort=should_abort,
+                # A push drags the levels beside it as a pull does: where the choice has a
+                # motion or drag limit, the watches watch it too.
+                watch_push=drag is not None or math.isfinite(choice.max_motion_mm),
                 **({"end": self.exit_ends[choice.name]} if choice.name in self.exit_ends else {}),
             )
         except (SkillError, JengaError) as exc:
@@ -562,13 +585,15 @@ class Game:
             self._record(rec)
             return "failed", False
         movement = None if watch is None or watch.frames < 2 else round(watch.max_movement_mm, 4)
+        dragged = None if drag is None or drag.frames < 2 else round(drag.max_movement_mm, 4)
+        seen = [x for x in (watch, drag) if x is not None and x.triggered]
         if result.outcome == "extracted":
             outcome = "extracted"
         elif result.outcome == "aborted":
-            outcome = "aborted_motion" if watch is not None and watch.triggered else "aborted_force"
+            outcome = "aborted_motion" if seen else "aborted_force"
         else:
             outcome = "failed"
-        reason = watch.reason if outcome == "aborted_motion" else result.reason
+        reason = seen[0].reason if outcome == "aborted_motion" else result.reason
         if choice.name in w.present:
             w.reference[choice.name] = w.block_pose(choice.name)
         collapsed, why, own_fell = self._judge(result.collapsed, own=choice.name)
@@ -589,6 +614,7 @@ class Game:
             peak_force_N=round(float(result.peak_force_N), 5),
             peak_model_force_N=round(float(result.peak_model_force_N), 5),
             movement_mm=movement,
+            drag_mm=dragged,
             others_max_displacement_mm=round(result.others_max_displacement_m * 1000, 4),
             placed=bool(placed and placed[0]),
             place=None if placed is None else placed[3],

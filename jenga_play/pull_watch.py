@@ -24,7 +24,7 @@ from render.physics_client import pybullet
 from render.turntable import rotate_z
 from render.world import JengaWorld
 
-__all__ = ["PullWatch", "PullWatchConfig", "render_top"]
+__all__ = ["AnyWatch", "PullWatch", "PullWatchConfig", "TruthWatch", "render_top"]
 
 #: Fewer tracks than this on a block and its own median is not taken.
 _MIN_BLOCK_TRACKS = 5
@@ -124,9 +124,28 @@ class _TopWatch:
         self.series: list[tuple[float, float | None]] = []
         self.last: MotionResult | None = None
         self.last_image: np.ndarray | None = None
+        self._offset_mm = 0.0
+        self._last_mm = 0.0
 
     def _measure(self) -> float | None:
         raise NotImplementedError
+
+    def _forget(self) -> None:
+        """Drop the reference (subclasses: their camera, region and tracks)."""
+        raise NotImplementedError
+
+    def restart(self) -> None:
+        """Take a new reference at the next call (the table is about to turn).
+
+        What was measured before carries over: later readings add the last one (the two
+        spans' movements cannot be compared across a turn, and their sum is the cautious
+        reading).
+        """
+        if self._next_t is not None:
+            self._offset_mm += self._last_mm
+        self._last_mm = 0.0
+        self._next_t = None
+        self._forget()
 
     def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
         """Look when a frame is due; True when the tower moved past the threshold."""
@@ -140,6 +159,9 @@ class _TopWatch:
         self._next_t += self.config.every_s
         movement = self._measure()
         self.frames += 1
+        if movement is not None:
+            self._last_mm = movement
+            movement += self._offset_mm
         self.series.append((t_s, movement))
         if movement is None:
             self.lost += 1
@@ -203,6 +225,11 @@ class PullWatch(_TopWatch):
         )
         self.monitor = MotionMonitor(self.region, self.motion_config or _TOP_MOTION)
         self._top_level = max(self.world.levels - 1, 0)
+
+    def _forget(self) -> None:
+        self.region, self.monitor = None, None
+        self._block_last_mm = np.zeros(3)
+        self._block_carry_mm = np.zeros(3)
 
     def _measure(self) -> float | None:
         if self.monitor is None:
@@ -274,6 +301,9 @@ class TruthWatch(_TopWatch):
         super().__init__(world, threshold_mm, config)
         self._start: dict[str, np.ndarray] = {}
 
+    def _forget(self) -> None:
+        self._start = {}
+
     def _measure(self) -> float:
         if not self._start:
             top = self.world.levels - 1
@@ -289,3 +319,26 @@ class TruthWatch(_TopWatch):
             if n in self.world.present
         ]
         return max(moved, default=0.0)
+
+
+class AnyWatch:
+    """Several watches as one abort check: every one looks at every frame, any one stops.
+
+    Parameters
+    ----------
+    *watches : callable
+        Watches (``watch(t_s, force_N, robot) -> bool``, with ``triggered``, ``reason`` and
+        ``restart``).
+    """
+
+    def __init__(self, *watches) -> None:
+        self.watches = watches
+
+    def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
+        """True when any watch saw its threshold passed (all of them look)."""
+        return any([w(t_s, force_N, robot) for w in self.watches])
+
+    def restart(self) -> None:
+        """Restart every watch (see :meth:`_TopWatch.restart`)."""
+        for w in self.watches:
+            w.restart()

@@ -1152,11 +1152,15 @@ def _back_off(robot: Robot, width_m: float) -> None:
 
 
 # ----------------------------------------------------------------------------- extraction
-def extract(robot: Robot, name: str, **kwargs) -> SkillResult:
-    """Extract block ``name`` with the skill its slot needs (side or centre)."""
+def extract(robot: Robot, name: str, *, watch_push: bool = False, **kwargs) -> SkillResult:
+    """Extract block ``name`` with the skill its slot needs (side or centre).
+
+    ``watch_push`` is :func:`extract_centre`'s (a side block has no push).
+    """
     _, slot = parse_block_name(name)
-    skill = extract_centre if slot == 1 else extract_side
-    return skill(robot, name, **kwargs)
+    if slot == 1:
+        return extract_centre(robot, name, watch_push=watch_push, **kwargs)
+    return extract_side(robot, name, **kwargs)
 
 
 def choose_exit_end(world: JengaWorld, name: str) -> int:
@@ -1288,11 +1292,14 @@ def extract_centre(
     max_force_N: float | None = None,
     should_abort: AbortCheck | None = None,
     end: int | None = None,
+    watch_push: bool = False,
 ) -> SkillResult:
     """Push a centre block through with the nail, turn the table, grip and pull it out.
 
     Parameters are those of :func:`extract_side`; ``end`` is the end pushed, and the far
-    end, gripped after the push, must be clear as a side block's gripped end.
+    end, gripped after the push, must be clear as a side block's gripped end. With
+    ``watch_push`` the abort check watches the push too, and its ``restart()`` (if it has
+    one) is called before the table turns to the far end.
     """
     _, slot = parse_block_name(name)
     if slot != 1:
@@ -1310,7 +1317,7 @@ def extract_centre(
                 # away from it: the same direction as a side block gripped at its other end.
                 end = choose_exit_end(robot.world, name)
             end = _clear_end(robot, name, end, end)
-        return _extract(robot, name, True, max_force_N, should_abort, end)
+        return _extract(robot, name, True, max_force_N, should_abort, end, watch_push)
 
 
 def _extract(
@@ -1320,6 +1327,7 @@ def _extract(
     max_force_N: float | None,
     should_abort: AbortCheck | None,
     end: int | None,
+    watch_push: bool = False,
 ) -> SkillResult:
     w, arm, cfg = robot.world, robot.arm, robot.config
     if name not in w.present:
@@ -1338,7 +1346,11 @@ def _extract(
         rec.phase("turn")
         centre, d = robot.face_block(name, end=end)
         if push_first:
-            _push_through(robot, rec, name, centre, d, limit, face_half)
+            push_check = should_abort if watch_push else None
+            _push_through(robot, rec, name, centre, d, limit, face_half, push_check)
+            if push_check is not None and hasattr(push_check, "restart"):
+                # The watches look from where the table stood: after the turn, afresh.
+                push_check.restart()
             rec.phase("turn")
             pos_t, orn_t = robot.block_pose_tower(name)
             axis_t = _block_axis(orn_t)
@@ -1447,7 +1459,16 @@ def _extract(
         )
 
 
-def _push_through(robot: Robot, rec: _Recorder, name: str, centre, d, limit, face_half) -> None:
+def _push_through(
+    robot: Robot,
+    rec: _Recorder,
+    name: str,
+    centre,
+    d,
+    limit,
+    face_half,
+    should_abort: AbortCheck | None = None,
+) -> None:
     """Push the block with the nail until it protrudes ``push_depth_m`` from the far face."""
     w, arm, cfg = robot.world, robot.arm, robot.config
     dims = w.placements[name].dims
@@ -1477,6 +1498,10 @@ def _push_through(robot: Robot, rec: _Recorder, name: str, centre, d, limit, fac
         f = rec.force[-1]
         if f > limit:
             raise _StopError("aborted", f"push force {f:.3f} N above {limit:.3f} N")
+        # The push drags the levels beside the block as a pull does (measured: a centre
+        # push of L11S1 moved L12S1 5.1 mm while the force stayed under its threshold).
+        if should_abort is not None and should_abort(robot.world.time_s, f, robot):
+            raise _StopError("aborted", "stopped by the abort check")
 
     # The nail's flat tip touches the block's end at its corners, as the flat jaws did: the
     # solver's uneven share turns the block as it slides, and it rubs its level-mates

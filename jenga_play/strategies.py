@@ -116,11 +116,17 @@ class View:
 
 @dataclass(frozen=True)
 class Choice:
-    """A block to try and the limits its pull is aborted at."""
+    """A block to try and the limits its pull is aborted at.
+
+    ``max_motion_mm`` is the tower top's movement (the overhead camera), ``max_drag_mm`` a
+    block of the levels beside the pulled one moving along the pull (the side camera,
+    :mod:`jenga_play.drag_watch`).
+    """
 
     name: str
     max_force_N: float = math.inf
     max_motion_mm: float = math.inf
+    max_drag_mm: float = math.inf
     model_force_N: float | None = None
     why: str = ""
 
@@ -132,6 +138,7 @@ class Choice:
             "max_motion_mm": (
                 None if math.isinf(self.max_motion_mm) else round(self.max_motion_mm, 4)
             ),
+            "max_drag_mm": None if math.isinf(self.max_drag_mm) else round(self.max_drag_mm, 4),
             "model_force_N": (None if self.model_force_N is None else round(self.model_force_N, 5)),
             "why": self.why,
         }
@@ -490,6 +497,10 @@ class Combined(_ForceJudgment):
         threshold is no higher and the holes around it are as they were (as Kimura2010).
     motion_mm : float
         Abort when the tower's top moves more than this.
+    drag_mm : float
+        Abort when a block of the level above or below moves more than this along the pull
+        (the side camera). Drags of the level above ended most of its falling games: 5 mm of
+        a block ten levels below the top while the top moved under 0.5 mm.
     """
 
     threshold_scale: float = 0.35
@@ -497,6 +508,7 @@ class Combined(_ForceJudgment):
     raise_factor: float = 1.2
     max_scale: float = 0.75
     motion_mm: float = 1.5
+    drag_mm: float = 1.0
     name: str = "combined"
     uses_feasibility: bool = True
     felt: dict[str, str] = field(default_factory=dict, init=False)
@@ -536,6 +548,7 @@ class Combined(_ForceJudgment):
                 m,
                 max_force_N=threshold,
                 max_motion_mm=self.motion_mm,
+                max_drag_mm=self.drag_mm,
                 model_force_N=f_pull,
                 why=f"prior {self._prior(m)}, margin {margin:.4f} N, f_pull x {self.scale:.2f}",
             )
@@ -546,7 +559,8 @@ class Combined(_ForceJudgment):
         """Remember what the probe felt, and where the force judgment stopped it."""
         if outcome == "extracted":
             self.felt[choice.name] = "loose"
-        elif outcome == "aborted_force":
+        elif outcome in ("aborted_force", "aborted_motion"):
+            # Stopped for dragging the tower: it is pinched, as a block the force stopped.
             self.felt[choice.name] = "tight"
         self._remember(choice, outcome)
 

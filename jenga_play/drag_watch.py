@@ -1,0 +1,300 @@
+"""Watching the levels beside a pulled block: a side camera sees them being dragged out.
+
+A pull or a push drags the blocks that pinch the moving one: the level above (and below)
+slides along with it, 5 mm of it a fall, while the tower's top, ten levels higher, does not
+move (measured in ``combined`` games: the top moved 0.17-0.45 mm while a block of the level
+above went 5.1 mm) and the force stays under the threshold. The overhead watch
+(:mod:`jenga_play.pull_watch`) cannot see that. A side camera can: it looks at the tower's
+side face parallel to the pull, where the levels above and below show their block ends, and
+a drag moves them sideways in the image, across the camera's view.
+
+During the pull the camera (on a pan-tilt head, aimed at the pulled level from the
+turntable's angle and the block's level, what a real rig knows) renders the face every
+``every_s``; :class:`jenga_vision.motion.MotionMonitor` tracks Shi-Tomasi features on the
+band of the levels above and below with pyramidal Lucas-Kanade flow, and each block end of
+those levels reads the median of its tracks' displacement along the pull. The largest is the
+drag; above the choice's threshold the pull is aborted.
+
+Measured before it was built (``runs/tools/drag_series.py``, a centre push of L9S1 of seed 0's
+18-level tower): the block above (L10S0) went 0.7, 1.3, 1.9, 2.4, 3.2, 4.1 and 5.0 mm at
+0.1 s intervals after the nail met the block: a drag builds over a second, which a 10 frames/s
+watch with a 1 mm threshold stops well short of 5 mm.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from jenga_play.pull_watch import PullWatchConfig, _TopWatch, render_top
+from jenga_vision.motion import MotionConfig, MotionMonitor, MotionResult, TowerRegion
+from jenga_vision.tower import parse_block_name
+from render.camera import CameraConfig, make_camera
+from render.turntable import rotate_z
+from render.world import JengaWorld
+
+__all__ = ["DragWatch", "DragWatchConfig", "TruthDragWatch", "side_face"]
+
+#: Fewer tracks than this on a block end and its own median is not taken.
+_MIN_END_TRACKS = 4
+
+#: Features half a tracking window inside the band, so that none sees the pulled level.
+_BAND_MOTION = MotionConfig(inset_px=6, max_features=200, min_features=8)
+
+
+@dataclass(frozen=True)
+class DragWatchConfig:
+    """The side camera of the drag watch.
+
+    Parameters
+    ----------
+    every_s : float
+        Simulated time between two frames.
+    width_px, height_px : int
+        Frame size.
+    noise_sd : float
+        Sensor noise (8-bit grey levels).
+    distance_m : float
+        The camera's distance from the side face.
+    fov_deg : float
+        Vertical field of view: at 0.35 m, 12 degrees span 74 mm (three levels and room),
+        0.31 mm a pixel at 240 rows.
+    """
+
+    every_s: float = 0.1
+    width_px: int = 320
+    height_px: int = 240
+    noise_sd: float = 1.5
+    distance_m: float = 0.35
+    fov_deg: float = 12.0
+
+
+def side_face(world: JengaWorld, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The side face the drag watch looks at while ``name`` is pulled (world frame).
+
+    Returns the face's centre, its outward normal and the pull axis (unit, horizontal). The
+    face is parallel to the block's axis, on the side of the tower away from the block (a side
+    block's jaws pass on its outer side: from there they would hide the band).
+    """
+    level, _ = parse_block_name(name)
+    spec = world.spec
+    rot = rotate_z(world.tower_yaw_rad())
+    # Tower frame: even levels' blocks lie along y, odd levels' along x.
+    axis_t = np.array([0.0, 1.0, 0.0]) if level % 2 == 0 else np.array([1.0, 0.0, 0.0])
+    normal_t = np.array([axis_t[1], -axis_t[0], 0.0])
+    pos_t = rot.T @ world.block_pose(name)[0] if name in world.present else np.zeros(3)
+    if float(pos_t @ normal_t) > 1e-4:
+        normal_t = -normal_t
+    h = spec.block_height_m
+    centre_t = normal_t * spec.face_width_m / 2.0 + np.array([0.0, 0.0, (level + 0.5) * h])
+    return rot @ centre_t, rot @ normal_t, rot @ axis_t
+
+
+def _camera(world: JengaWorld, name: str, config: DragWatchConfig):
+    centre, normal, _ = side_face(world, name)
+    azimuth = math.degrees(math.atan2(normal[0], -normal[1]))
+    return make_camera(
+        CameraConfig(
+            name="drag",
+            width_px=config.width_px,
+            height_px=config.height_px,
+            fov_deg=config.fov_deg,
+            azimuth_deg=azimuth,
+            elevation_deg=0.0,
+            distance_m=config.distance_m,
+            target_m=tuple(float(v) for v in centre),
+        )
+    )
+
+
+def _band_corners(world: JengaWorld, name: str, lo_level: int, hi_level: int) -> np.ndarray:
+    """Image-independent 3-D corners (world) of the face band from ``lo_level`` to ``hi_level``.
+
+    Ordered bottom at the pull's far end, bottom at its near end, top near, top far, so that
+    the face plane's u grows along the pull (toward the arm) and v upward.
+    """
+    centre, _, axis = side_face(world, name)
+    h = world.spec.block_height_m
+    level, _ = parse_block_name(name)
+    half = world.spec.face_width_m / 2.0
+    base = centre - np.array([0.0, 0.0, (level + 0.5) * h])
+    z0, z1 = lo_level * h, (hi_level + 1) * h
+    # The arm stands on the -y side: "near" is the end of the axis that points toward it.
+    toward = axis if axis[1] < 0 else -axis
+    far, near = base - toward * half, base + toward * half
+    up = np.array([0.0, 0.0, 1.0])
+    return np.array([far + up * z0, near + up * z0, near + up * z1, far + up * z1])
+
+
+def _said(watch, stop: bool) -> bool:
+    """Give a drag watch's abort its reason; returns ``stop``."""
+    if stop:
+        watch.reason = (
+            f"a block of {watch.worst} moved {watch.max_movement_mm:.2f} mm along the pull "
+            f"(threshold {watch.threshold_mm:.2f} mm{watch.source})"
+        )
+    return stop
+
+
+class DragWatch(_TopWatch):
+    """An abort check for a pull: the largest drag of a block end of the levels beside it.
+
+    Parameters
+    ----------
+    world : JengaWorld
+        A world built with visual meshes.
+    name : str
+        The block being pulled.
+    threshold_mm : float
+        Abort when a block end of the level above or below has moved more than this along
+        the pull since the first frame.
+    config : DragWatchConfig
+        The side camera.
+    rng : numpy.random.Generator
+        Sensor noise.
+    """
+
+    source = ", side camera"
+
+    def __init__(
+        self,
+        world: JengaWorld,
+        name: str,
+        threshold_mm: float,
+        *,
+        config: DragWatchConfig = DragWatchConfig(),
+        rng: np.random.Generator,
+    ) -> None:
+        super().__init__(world, threshold_mm, PullWatchConfig(every_s=config.every_s))
+        self.name = name
+        self.drag_config = config
+        self.rng = rng
+        self.camera = None
+        self.region: TowerRegion | None = None
+        self.monitor: MotionMonitor | None = None
+        self._levels: tuple[int, int] = (0, 0)
+        self._end_last_mm: dict[tuple[int, int], float] = {}
+        self._end_carry_mm: dict[tuple[int, int], float] = {}
+        self.worst = ""
+
+    def _start(self) -> None:
+        # The skill turns the table to the block after the watch is made: the camera is aimed
+        # with the reference frame, when the pull begins.
+        w = self.world
+        level, _ = parse_block_name(self.name)
+        lo, hi = max(level - 1, 0), min(level + 1, w.levels - 1)
+        self._levels = (lo, hi)
+        self.camera = _camera(w, self.name, self.drag_config)
+        corners = self.camera.project(_band_corners(w, self.name, lo, hi))
+        size_mm = (w.spec.face_width_m * 1000.0, (hi - lo + 1) * w.spec.block_height_m * 1000.0)
+        self.region = TowerRegion.from_face_corners(corners, size_mm)
+        self.monitor = MotionMonitor(self.region, _BAND_MOTION)
+
+    def _forget(self) -> None:
+        self.camera, self.region, self.monitor = None, None, None
+        self._end_last_mm, self._end_carry_mm = {}, {}
+
+    def _measure(self) -> float | None:
+        if self.monitor is None:
+            self._start()
+        image = render_top(
+            self.world, self.camera, rng=self.rng, noise_sd=self.drag_config.noise_sd
+        )
+        result = self.monitor.update(image)
+        self.last, self.last_image = result, image
+        if result.movement_mm is None:
+            if result.reselected:
+                self._end_carry_mm = dict(self._end_last_mm)
+            return None
+        return self._end_drag_mm(result)
+
+    def _end_drag_mm(self, result: MotionResult) -> float:
+        """The largest median displacement along the pull of one block end (mm).
+
+        Tracks on the pulled level's band are left out (its outer block's side face; the
+        pulled block itself may be behind it). Of the levels above and below, each block end
+        (a third of the face's width) reads the median of the tracks that started on it.
+        """
+        spec = self.world.spec
+        ref, now = np.asarray(result.reference_xy, float), np.asarray(result.points_xy, float)
+        level, _ = parse_block_name(self.name)
+        lo, _ = self._levels
+        h_mm, third_mm = spec.block_height_m * 1000.0, spec.face_width_m * 1000.0 / 3.0
+        measured: dict[tuple[int, int], float] = {}
+        if len(ref) >= _MIN_END_TRACKS and ref.shape == now.shape:
+            start = self.region.to_plane(ref)
+            moved = self.region.to_plane(now) - start
+            row = lo + np.floor(start[:, 1] / h_mm).astype(int)
+            col = np.clip(np.floor(start[:, 0] / third_mm).astype(int), 0, 2)
+            for lv in {lo, self._levels[1]} - {level}:
+                for c in range(3):
+                    on = (row == lv) & (col == c)
+                    if np.count_nonzero(on) >= _MIN_END_TRACKS:
+                        measured[(lv, c)] = float(np.median(moved[on, 0]))
+        now_mm = dict(self._end_last_mm)
+        for key, value in measured.items():
+            now_mm[key] = value + self._end_carry_mm.get(key, 0.0)
+        self._end_last_mm = now_mm
+        if result.reselected:
+            self._end_carry_mm = dict(now_mm)
+        if not now_mm:
+            return 0.0
+        key = max(now_mm, key=lambda k: abs(now_mm[k]))
+        self.worst = f"level {key[0]}"
+        return abs(now_mm[key])
+
+    def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
+        """Look when a frame is due; True when a block end moved past the threshold."""
+        return _said(self, super().__call__(t_s, force_N, robot))
+
+
+class TruthDragWatch(_TopWatch):
+    """The same abort check with the simulator's truth for the eyes (labelled runs only).
+
+    The drag is the largest displacement along the pull of a block of the levels above and
+    below since the pull began.
+    """
+
+    source = ", truth"
+
+    def __init__(
+        self,
+        world: JengaWorld,
+        name: str,
+        threshold_mm: float,
+        *,
+        config: DragWatchConfig = DragWatchConfig(),
+    ) -> None:
+        super().__init__(world, threshold_mm, PullWatchConfig(every_s=config.every_s))
+        self.name = name
+        self._start: dict[str, np.ndarray] = {}
+        self._axis = np.zeros(3)
+        self.worst = ""
+
+    def _forget(self) -> None:
+        self._start = {}
+
+    def _measure(self) -> float:
+        w = self.world
+        if not self._start:
+            level, _ = parse_block_name(self.name)
+            self._axis = side_face(w, self.name)[2]
+            self._start = {
+                n: w.block_pose(n)[0] for n in w.present if abs(parse_block_name(n)[0] - level) == 1
+            }
+            return 0.0
+        moved = {
+            n: abs(float((w.block_pose(n)[0] - p) @ self._axis)) * 1000
+            for n, p in self._start.items()
+            if n in w.present
+        }
+        if not moved:
+            return 0.0
+        self.worst = max(moved, key=moved.get)
+        return moved[self.worst]
+
+    def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
+        """Look when a frame is due; True when a block moved past the threshold."""
+        return _said(self, super().__call__(t_s, force_N, robot))

@@ -1,0 +1,80 @@
+"""The side camera that watches the levels beside a pulled block, against the simulator's truth.
+
+A rendered 18-level tower with dispersion (textured, as a game's): the watch must read a still
+tower as still, a block of the level above shifted along the pull by a known distance as that
+distance, and must stop the centre push that, unwatched, drags the level above 5 mm (a fall).
+"""
+
+import numpy as np
+import pytest
+
+from jenga_play import skills
+from jenga_play.drag_watch import DragWatch, TruthDragWatch, side_face
+from jenga_play.game import GameConfig, build_robot
+from jenga_play.pull_watch import AnyWatch, PullWatch
+from render.appearance import draw_look
+from render.frames import apply_look
+
+
+def _robot(seed: int = 0):
+    r = build_robot(GameConfig(), seed)
+    apply_look(r.world, draw_look(np.random.default_rng(seed), len(r.world.block_ids)))
+    r.world.set_reference()
+    return r
+
+
+@pytest.fixture(scope="module")
+def robot():
+    r = _robot()
+    yield r
+    r.close()
+
+
+def test_the_side_camera_reads_a_still_tower_as_still_and_a_dragged_block_as_its_drag(robot):
+    w, name = robot.world, "L9S1"
+    robot.face_block(name)
+    watch = DragWatch(w, name, 1.0, rng=np.random.default_rng(0))
+    truth = TruthDragWatch(w, name, 1.0)
+    t = w.time_s
+    assert not watch(t, 0.0) and not truth(t, 0.0)  # the references
+    axis = side_face(w, name)[2]
+    body = w.block_ids["L10S0"]
+    start, orn = w.block_pose("L10S0")
+    read = []
+    for i, shift_mm in enumerate([0.0, 0.0, 0.5, 1.0, 1.5], start=1):
+        w.client.resetBasePositionAndOrientation(
+            body, (np.asarray(start) + axis * shift_mm / 1000).tolist(), orn
+        )
+        stop = watch(t + 0.1 * i, 0.0)
+        truth(t + 0.1 * i, 0.0)
+        read.append((shift_mm, watch.series[-1][1], truth.series[-1][1], stop))
+    w.client.resetBasePositionAndOrientation(body, list(start), orn)
+    for shift_mm, seen, true, stop in read:
+        assert true == pytest.approx(shift_mm, abs=1e-6)
+        assert seen == pytest.approx(shift_mm, abs=0.15), read  # measured: 0.01, 0.48, 0.95, 1.46
+        assert stop == (seen > 1.0)
+    assert read[-1][3] and "level 10" in watch.reason and "side camera" in watch.reason
+
+
+def test_the_side_camera_stops_a_centre_push_that_drags_the_level_above_into_a_fall():
+    # Seed 0's L9S1 pushed unwatched: the nail drags L10S0 0.7, 1.3, 1.9 ... 5.0 mm at 0.1 s
+    # intervals and the tower falls ("L10S0 moved 5.1 mm"); the force stays under the
+    # skill's default limit.
+    r = _robot()
+    try:
+        w = r.world
+        top = PullWatch(w, 1.5, rng=np.random.default_rng(1))
+        drag = DragWatch(w, "L9S1", 1.0, rng=np.random.default_rng(2))
+        res = skills.extract(r, "L9S1", should_abort=AnyWatch(top, drag), watch_push=True)
+        assert res.outcome == "aborted" and drag.triggered and not top.triggered, res.reason
+        assert 1.0 < drag.max_movement_mm < 2.0  # measured: 1.49 (truth 1.43)
+        assert res.others_max_displacement_m < 0.002 and not res.collapsed
+        assert not w.watch(0.5).collapsed
+    finally:
+        r.close()
+    r = _robot()
+    try:
+        res = skills.extract(r, "L9S1", watch_push=True)
+        assert res.collapsed and "L10S0 moved" in res.reason, res.reason
+    finally:
+        r.close()
