@@ -635,7 +635,7 @@ class Game:
         self.strategy.record(
             choice, outcome, movement_mm=movement, peak_force_N=float(result.peak_force_N)
         )
-        self._notify("attempt", rec, result, watch)
+        self._notify("attempt", rec, result, watch, drag)
         self._record(rec)
         return outcome, collapsed
 

@@ -10,7 +10,10 @@
   (``overhead/image/tracks``: from where each feature was to where it is);
 - ``force/measured_N``, ``force/mu_N_N``, ``force/threshold_N`` — the wrist sensor's pull
   force, ``mu (N_above + N_below)`` from the world's contacts, the abort threshold;
-- ``motion/top_mm`` — the tower motion the monitor measured during each pull;
+- ``side/image`` — the drag watch's last frame of each pull it watched, with its tracks
+  (:mod:`jenga_play.drag_watch`: the levels beside the pulled block, from the side);
+- ``motion/top_mm``, ``motion/drag_mm`` — the tower motion the monitor measured during each
+  pull, and the drag of the levels beside it;
 - ``planner`` — a text log of every look, choice (and why), outcome and the game's end.
 
 Open the file with ``rerun FILE.rrd``.
@@ -84,34 +87,42 @@ class GameRecorder:
             limits.append(f"abort above {choice.max_force_N:.3f} N")
         if np.isfinite(choice.max_motion_mm):
             limits.append(f"or {choice.max_motion_mm:.2f} mm of tower motion")
+        if np.isfinite(getattr(choice, "max_drag_mm", np.inf)):
+            limits.append(f"or {choice.max_drag_mm:.2f} mm of drag beside it")
         self._text(f"try {choice.name}: {choice.why}; {' '.join(limits)}")
         if np.isfinite(choice.max_force_N):
             self.rec.log("force/threshold_N", self.rr.Scalars(float(choice.max_force_N)))
 
-    def attempt(self, record: dict, result, watch) -> None:
-        """Log an attempt: forces over time, the motion monitor's view and the outcome."""
+    def _log_watch(self, watch, image_path: str, series_path: str) -> None:
+        """A watch's readings over the pull and its last frame with the flow tracks."""
         rr = self.rr
+        for t, m in watch.series:
+            if m is not None:
+                self.rec.set_time("sim", duration=float(t))
+                self.rec.log(series_path, rr.Scalars(float(m)))
+        last = getattr(watch, "last", None)
+        image = getattr(watch, "last_image", None)
+        if image is not None and last is not None:
+            self._now()
+            self.rec.log(image_path, rr.Image(np.asarray(image)[:, :, ::-1]))
+            ref, now = np.asarray(last.reference_xy), np.asarray(last.points_xy)
+            if len(ref) and len(ref) == len(now):
+                self.rec.log(
+                    f"{image_path}/tracks",
+                    rr.LineStrips2D(
+                        [np.vstack([a, b]) for a, b in zip(ref, now, strict=True)],
+                        colors=[[250, 200, 40]] * len(ref),
+                    ),
+                )
+
+    def attempt(self, record: dict, result, watch, drag=None) -> None:
+        """Log an attempt: forces over time, the watches' views and the outcome."""
         if self.world is not None:
             self.world.log_forces(result)
         if watch is not None:
-            for t, m in watch.series:
-                if m is not None:
-                    self.rec.set_time("sim", duration=float(t))
-                    self.rec.log("motion/top_mm", rr.Scalars(float(m)))
-            last = getattr(watch, "last", None)
-            image = getattr(watch, "last_image", None)
-            if image is not None and last is not None:
-                self._now()
-                self.rec.log("overhead/image", rr.Image(np.asarray(image)[:, :, ::-1]))
-                ref, now = np.asarray(last.reference_xy), np.asarray(last.points_xy)
-                if len(ref) and len(ref) == len(now):
-                    self.rec.log(
-                        "overhead/image/tracks",
-                        rr.LineStrips2D(
-                            [np.vstack([a, b]) for a, b in zip(ref, now, strict=True)],
-                            colors=[[250, 200, 40]] * len(ref),
-                        ),
-                    )
+            self._log_watch(watch, "overhead/image", "motion/top_mm")
+        if drag is not None:
+            self._log_watch(drag, "side/image", "motion/drag_mm")
         level = "WARN" if record.get("collapsed") else "INFO"
         self._text(
             f"{record['block']}: {record['outcome']} ({record.get('reason', '')}); peak "

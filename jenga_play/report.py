@@ -376,7 +376,7 @@ def attempt_stats(attempts: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     -------
     dict
         ``n_attempts``, ``by_outcome`` and ``by_mover`` (counts), and for each of
-        ``peak_force_N``, ``movement_mm``, ``others_max_displacement_mm``, ``wall_s``,
+        ``peak_force_N``, ``movement_mm``, ``drag_mm``, ``others_max_displacement_mm``, ``wall_s``,
         ``sim_s`` and ``perception_cell_errors`` the :func:`trial_stats`-style description
         over the attempts that report it; ``with_profile`` counts the attempts with a force
         profile.
@@ -389,6 +389,7 @@ def attempt_stats(attempts: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     for key in (
         "peak_force_N",
         "movement_mm",
+        "drag_mm",
         "others_max_displacement_mm",
         "wall_s",
         "sim_s",
@@ -761,6 +762,7 @@ def stats_markdown(stats: Mapping[str, Any], *, title: str | None = None) -> str
         "success_pct": "success (%)",
         "peak_force_N": "peak force (N)",
         "movement_mm": "tower motion (mm)",
+        "drag_mm": "drag beside the block (mm)",
         "others_max_displacement_mm": "others' max displacement (mm)",
     }
     rows = []

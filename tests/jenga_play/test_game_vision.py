@@ -33,6 +33,9 @@ def test_the_demo_plays_with_its_eyes_and_writes_report_figures_and_recording(tm
     assert attempts[-1]["outcome"] == "extracted" and attempts[-1]["placed"]
     assert attempts[-1]["movement_mm"] is not None  # the overhead motion monitor watched
     assert attempts[-1]["movement_mm"] < 1.0
+    # The side camera watched the levels beside the block (combined's drag limit).
+    assert attempts[-1]["drag_threshold_mm"] == 1.0
+    assert attempts[-1]["drag_mm"] is not None and attempts[-1]["drag_mm"] < 1.0
     report = (out / "report.md").read_text()
     assert "### Attempts" in report and attempts[-1]["block"] in report
     for name in ("fig5_trials.png", "force_profiles.png"):
