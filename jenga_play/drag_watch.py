@@ -92,8 +92,7 @@ def side_face(world: JengaWorld, name: str) -> tuple[np.ndarray, np.ndarray, np.
     return rot @ centre_t, rot @ normal_t, rot @ axis_t
 
 
-def _camera(world: JengaWorld, name: str, config: DragWatchConfig):
-    centre, normal, _ = side_face(world, name)
+def _camera(centre: np.ndarray, normal: np.ndarray, config: DragWatchConfig):
     azimuth = math.degrees(math.atan2(normal[0], -normal[1]))
     return make_camera(
         CameraConfig(
@@ -109,15 +108,21 @@ def _camera(world: JengaWorld, name: str, config: DragWatchConfig):
     )
 
 
-def _band_corners(world: JengaWorld, name: str, lo_level: int, hi_level: int) -> np.ndarray:
-    """Image-independent 3-D corners (world) of the face band from ``lo_level`` to ``hi_level``.
+def _band_corners(
+    world: JengaWorld,
+    centre: np.ndarray,
+    axis: np.ndarray,
+    level: int,
+    lo_level: int,
+    hi_level: int,
+) -> np.ndarray:
+    """3-D corners (world) of the band from ``lo_level`` to ``hi_level`` of the side face.
 
-    Ordered bottom at the pull's far end, bottom at its near end, top near, top far, so that
-    the face plane's u grows along the pull (toward the arm) and v upward.
+    ``centre`` and ``axis`` are :func:`side_face`'s for a block of ``level``. Ordered bottom at
+    the pull's far end, bottom at its near end, top near, top far, so that the face plane's u
+    grows along the pull (toward the arm) and v upward.
     """
-    centre, _, axis = side_face(world, name)
     h = world.spec.block_height_m
-    level, _ = parse_block_name(name)
     half = world.spec.face_width_m / 2.0
     base = centre - np.array([0.0, 0.0, (level + 0.5) * h])
     z0, z1 = lo_level * h, (hi_level + 1) * h
@@ -126,16 +131,6 @@ def _band_corners(world: JengaWorld, name: str, lo_level: int, hi_level: int) ->
     far, near = base - toward * half, base + toward * half
     up = np.array([0.0, 0.0, 1.0])
     return np.array([far + up * z0, near + up * z0, near + up * z1, far + up * z1])
-
-
-def _said(watch, stop: bool) -> bool:
-    """Give a drag watch's abort its reason; returns ``stop``."""
-    if stop:
-        watch.reason = (
-            f"a block of {watch.worst} moved {watch.max_movement_mm:.2f} mm along the pull "
-            f"(threshold {watch.threshold_mm:.2f} mm{watch.source})"
-        )
-    return stop
 
 
 class DragWatch(_TopWatch):
@@ -174,7 +169,8 @@ class DragWatch(_TopWatch):
         self.camera = None
         self.region: TowerRegion | None = None
         self.monitor: MotionMonitor | None = None
-        self._levels: tuple[int, int] = (0, 0)
+        self._lowest = 0  # the band's lowest level
+        self._watched: tuple[int, ...] = ()  # the levels beside the block in it
         self._end_last_mm: dict[tuple[int, int], float] = {}
         self._end_carry_mm: dict[tuple[int, int], float] = {}
         self.worst = ""
@@ -185,9 +181,11 @@ class DragWatch(_TopWatch):
         w = self.world
         level, _ = parse_block_name(self.name)
         lo, hi = max(level - 1, 0), min(level + 1, w.levels - 1)
-        self._levels = (lo, hi)
-        self.camera = _camera(w, self.name, self.drag_config)
-        corners = self.camera.project(_band_corners(w, self.name, lo, hi))
+        self._lowest = lo
+        self._watched = tuple(lv for lv in (lo, hi) if lv != level)
+        centre, normal, axis = side_face(w, self.name)
+        self.camera = _camera(centre, normal, self.drag_config)
+        corners = self.camera.project(_band_corners(w, centre, axis, level, lo, hi))
         size_mm = (w.spec.face_width_m * 1000.0, (hi - lo + 1) * w.spec.block_height_m * 1000.0)
         self.region = TowerRegion.from_face_corners(corners, size_mm)
         self.monitor = MotionMonitor(self.region, _BAND_MOTION)
@@ -219,16 +217,14 @@ class DragWatch(_TopWatch):
         """
         spec = self.world.spec
         ref, now = np.asarray(result.reference_xy, float), np.asarray(result.points_xy, float)
-        level, _ = parse_block_name(self.name)
-        lo, _ = self._levels
         h_mm, third_mm = spec.block_height_m * 1000.0, spec.face_width_m * 1000.0 / 3.0
         measured: dict[tuple[int, int], float] = {}
         if len(ref) >= _MIN_END_TRACKS and ref.shape == now.shape:
             start = self.region.to_plane(ref)
             moved = self.region.to_plane(now) - start
-            row = lo + np.floor(start[:, 1] / h_mm).astype(int)
+            row = self._lowest + np.floor(start[:, 1] / h_mm).astype(int)
             col = np.clip(np.floor(start[:, 0] / third_mm).astype(int), 0, 2)
-            for lv in {lo, self._levels[1]} - {level}:
+            for lv in self._watched:
                 for c in range(3):
                     on = (row == lv) & (col == c)
                     if np.count_nonzero(on) >= _MIN_END_TRACKS:
@@ -245,9 +241,8 @@ class DragWatch(_TopWatch):
         self.worst = f"level {key[0]}"
         return abs(now_mm[key])
 
-    def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
-        """Look when a frame is due; True when a block end moved past the threshold."""
-        return _said(self, super().__call__(t_s, force_N, robot))
+    def _what_moved(self, movement_mm: float) -> str:
+        return f"a block of {self.worst} moved {movement_mm:.2f} mm along the pull"
 
 
 class TruthDragWatch(_TopWatch):
@@ -295,6 +290,5 @@ class TruthDragWatch(_TopWatch):
         self.worst = max(moved, key=moved.get)
         return moved[self.worst]
 
-    def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
-        """Look when a frame is due; True when a block moved past the threshold."""
-        return _said(self, super().__call__(t_s, force_N, robot))
+    def _what_moved(self, movement_mm: float) -> str:
+        return f"a block of {self.worst} moved {movement_mm:.2f} mm along the pull"

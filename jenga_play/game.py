@@ -344,9 +344,8 @@ class Game:
             # after a look: the next skill turns it where it needs it anyway.
             self._perception_config = PerceptionConfig(look_seed=seed, return_to_start=False)
         self._started = 0.0
-        # The longest look and attempt so far: what the next one must have left to start.
-        self._longest_look_s = 0.0
-        self._longest_attempt_s = 0.0
+        # The longest look and attempt so far (s): what the next one must have left to start.
+        self._longest_s = {"look": 0.0, "attempt": 0.0}
         self._opponent = None
         if config.opponent is not None:
             from jenga_play.opponents import make_opponent
@@ -444,8 +443,7 @@ class Game:
         try:
             return fn(*args)
         finally:
-            attr = f"_longest_{kind}_s"
-            setattr(self, attr, max(getattr(self, attr), time.perf_counter() - t0))
+            self._longest_s[kind] = max(self._longest_s[kind], time.perf_counter() - t0)
 
     def _judge(self, result_collapsed: bool, own: str | None = None) -> tuple[bool, str, bool]:
         """Watch the tower and say whether it has collapsed, why, and whether ``own`` fell.
@@ -694,7 +692,7 @@ class Game:
         tried: set[str] = set()
         rounds = 0
         while True:
-            stop = self._out_of_budget(reserve_s=self._longest_attempt_s)
+            stop = self._out_of_budget(reserve_s=self._longest_s["attempt"])
             if stop:
                 return stop
             choices = [c for c in self.strategy.choices(view, self.rng) if c.name not in tried]
@@ -786,10 +784,8 @@ class Game:
                 if self._opponent is not None:
                     robot_moves = not robot_moves
                 if end is None:
-                    end = self._out_of_budget(
-                        reserve_s=self._longest_look_s * self.config.perceive_every_turn
-                        + self._longest_attempt_s
-                    )
+                    look_s = self._longest_s["look"] if self.config.perceive_every_turn else 0.0
+                    end = self._out_of_budget(reserve_s=look_s + self._longest_s["attempt"])
             if end == "no candidate left" and self._opponent is not None and r.loser is None:
                 r.loser = "robot"
             if end == "no candidate left" and self.occupancy is not None:

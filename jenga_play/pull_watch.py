@@ -170,11 +170,14 @@ class _TopWatch:
         if movement > self.threshold_mm:
             self.triggered = True
             self.reason = (
-                f"the tower's top moved {movement:.2f} mm (threshold {self.threshold_mm:.2f} mm"
-                f"{self.source})"
+                f"{self._what_moved(movement)} (threshold {self.threshold_mm:.2f} mm{self.source})"
             )
             return True
         return False
+
+    def _what_moved(self, movement_mm: float) -> str:
+        """The abort reason's first half: what moved how far."""
+        return f"the tower's top moved {movement_mm:.2f} mm"
 
 
 class PullWatch(_TopWatch):
