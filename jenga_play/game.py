@@ -36,6 +36,7 @@ import numpy as np
 from jenga_play import skills
 from jenga_play.drag_watch import DragWatch, DragWatchConfig, TruthDragWatch
 from jenga_play.feasibility import FeasibilityConfig, FeasibilityPlanner
+from jenga_play.kinematics import UnreachableError
 from jenga_play.pull_watch import AnyWatch, PullWatch, PullWatchConfig, TruthWatch
 from jenga_play.rules import place_slot, top_level
 from jenga_play.skills import Robot, SkillConfig, SkillError
@@ -335,6 +336,8 @@ class Game:
         # What the robot believes from its own moves (None before the first look).
         self.expected: list[list[int]] | None = None
         self._placed_at: tuple[int, int] | None = None
+        # Why the game must end after this attempt (the arm could not place its block).
+        self._reach_end: str | None = None
         self._look_rng = np.random.default_rng([seed, 11])
         self._perception_config = None
         if config.perception == "vision":
@@ -648,11 +651,29 @@ class Game:
             occ[lv][sl] = 0
         level, slot = place_slot(occ)
         try:
-            res = skills.place_on_top(robot, name, level=level, slot=slot)
-        except SkillError:
-            # The perceived top was wrong: the hand finds the top where it really is.
-            level, slot = skills.next_place_slot(robot.world)
-            res = skills.place_on_top(robot, name, level=level, slot=slot)
+            try:
+                res = skills.place_on_top(robot, name, level=level, slot=slot)
+            except SkillError:
+                # The perceived top was wrong: the hand finds the top where it really is.
+                level, slot = skills.next_place_slot(robot.world)
+                res = skills.place_on_top(robot, name, level=level, slot=slot)
+        except UnreachableError as exc:
+            # A tower taller than the turn's check allowed for: the block stays in the hand
+            # and the game ends (the protocol puts every block on top).
+            self._reach_end = f"the arm cannot reach the top: {exc}"
+            self._placed_at = None
+            why = f"placing failed: {exc}"
+            return (
+                False,
+                False,
+                why,
+                {
+                    "outcome": "failed",
+                    "reason": str(exc),
+                    "alignment": None,
+                    "wall_slot": None,
+                },
+            )
         # A block misplaced by more than the skill accepts still lies in its slot (the skill
         # names it after the slot, skills.place_on_top): the robot remembers it there.
         here = f"L{level}S{slot}" in robot.world.present
@@ -689,6 +710,14 @@ class Game:
             allowed=self.allowed,
             lowest_level=cfg.lowest_level,
         )
+        if cfg.place_on_top:
+            # Kimura et al.'s robot puts every block it takes on top: it takes none that it
+            # could not put there (a 5-DOF arm's reach ends some levels over an 18-level
+            # tower; the block would stay in the hand).
+            try:
+                skills.check_place_reach(self.robot, *place_slot(self.occupancy))
+            except UnreachableError as exc:
+                return f"the arm cannot reach the top: {exc}"
         tried: set[str] = set()
         rounds = 0
         while True:
@@ -709,6 +738,8 @@ class Game:
                 self.result.collapsed = True
                 self.result.loser = "robot"
                 return "the tower collapsed"
+            if self._reach_end is not None:
+                return self._reach_end
             if outcome == "extracted":
                 self._own_move(choice.name)
                 return None

@@ -69,6 +69,7 @@ __all__ = [
     "SkillConfig",
     "SkillError",
     "SkillResult",
+    "check_place_reach",
     "choose_exit_end",
     "extract",
     "extract_centre",
@@ -83,6 +84,9 @@ _LINE_GAIN = 0.2
 # The most that correction may move the targets off the line (m): it saturates in about
 # half of a loose pull, and a centre block held against its mates must not be pushed harder.
 _LINE_MAX_M = 150e-6
+# Share of a servo's speed limit a line may ask of it: the servo needs the rest to close its
+# position error while it follows.
+_SERVO_SPEED_SHARE = 0.9
 _STATUS = {"extracted": "done", "placed": "done", "aborted": "aborted", "failed": "failed"}
 
 AbortCheck = Callable[[float, float, "Robot"], bool]
@@ -556,16 +560,29 @@ class Robot:
         end = np.asarray(target_m, dtype=float)
         length = float(np.linalg.norm(end - start))
         unit = (end - start) / length if length > 1e-12 else np.zeros(3)
-        s = self._profile(
-            length, speed_mps, cfg.free_accel_mps2 if accel_mps2 is None else accel_mps2
-        )
-        frac = s / length if length > 1e-12 else np.ones_like(s)
-        attitudes = a0 + np.outer(frac, a1 - a0)
-        path = [
-            kinematics.inverse(start + unit * si, arm.config, approach_rad=a[0], roll_rad=a[1])
-            for si, a in zip(s, attitudes, strict=True)
-        ]
+        accel = cfg.free_accel_mps2 if accel_mps2 is None else accel_mps2
         prev = kinematics.inverse(start, arm.config, approach_rad=a0[0], roll_rad=a0[1])
+
+        def solve(speed: float, accel: float):
+            s = self._profile(length, speed, accel)
+            frac = s / length if length > 1e-12 else np.ones_like(s)
+            attitudes = a0 + np.outer(frac, a1 - a0)
+            path = [
+                kinematics.inverse(start + unit * si, arm.config, approach_rad=a[0], roll_rad=a[1])
+                for si, a in zip(s, attitudes, strict=True)
+            ]
+            return s, attitudes, path
+
+        s, attitudes, path = solve(speed_mps, accel)
+        # A line that asks a servo for more than its speed limit is slowed as a whole (the
+        # same path, later): the servo would lag behind it and end the move short (measured:
+        # a free move down beside a 9-level tower asked the elbow for 3 rad/s, twice its
+        # limit, and stopped 22 mm from its target).
+        steps = np.abs(np.diff(np.vstack([prev, *path]), axis=0)) / cfg.tick_s
+        need = float((steps / np.asarray(arm.config.max_speed_radps)).max(initial=0.0))
+        if need > _SERVO_SPEED_SHARE:
+            slow = need / _SERVO_SPEED_SHARE
+            s, attitudes, path = solve(speed_mps / slow, accel / slow**2)
         offset = np.zeros(3)
         # The line held is the one through where the hand really is now: the servos leave it
         # off its target at rest too, and whatever it holds sits where it really is.
@@ -1616,6 +1633,38 @@ def place_on_top(
 _CARRY_CLEARANCE_M = 0.006
 _CARRY_SLACK_M = 0.001
 _CARRY_CLIMBS = 3
+
+
+def check_place_reach(robot: Robot, level: int, slot: int, *, margin_m: float = 0.01) -> None:
+    """Raise when the arm cannot carry a block over slot ``L{level}S{slot}`` and lower it.
+
+    From the nominal tower, before anything moves: the turntable angle that points the slot's
+    axis at the arm, the block's centre over the slot, the TCP where the jaws hold it (half a
+    block length, less half the gripped stretch, toward the arm) at the carry height
+    (:func:`place_on_top`: its underside ``_CARRY_CLEARANCE_M`` over the top), plus
+    ``margin_m`` for a tower taller than nominal (dispersion, misplaced blocks) and for the
+    climbs that make up a block slipped in the jaws.
+
+    Raises
+    ------
+    jenga_play.kinematics.UnreachableError
+        With the slot, the height and the arm's own reason.
+    """
+    spec, cfg = robot.world.spec, robot.arm.config
+    h = spec.block_height_m
+    nx, ny = spec.slot_center_xy_m(level, slot)
+    axis_t = np.array([0.0, 1.0, 0.0]) if level % 2 == 0 else np.array([1.0, 0.0, 0.0])
+    angle, sign = robot.aligning_angle(np.array([nx, ny, 0.0]), axis_t)
+    rot = rotate_z(angle)
+    toward_arm = rot @ (axis_t * sign)
+    tcp = rot @ np.array([nx, ny, 0.0]) + toward_arm * (spec.block_length_m - cfg.grip_length_m) / 2
+    tcp[2] = (level + 0.5) * h + _CARRY_CLEARANCE_M + margin_m
+    try:
+        kinematics.inverse(tcp, cfg)
+    except kinematics.UnreachableError as exc:
+        raise kinematics.UnreachableError(
+            f"the arm cannot carry a block over L{level}S{slot} ({tcp[2] * 1000:.0f} mm up): {exc}"
+        ) from None
 
 
 def _underside_z(world: JengaWorld, body: int) -> float:

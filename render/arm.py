@@ -89,6 +89,9 @@ class ArmConfig:
         in front of the tower's axis, on the front camera's side.
     shoulder_height_m : float
         Height of the shoulder axis above the world's z = 0 (the tower's standing surface).
+        At 0.23 m the arm carries a block over a 31-level tower (0.465 m) and still pushes
+        level 0's centre through with the shoulder 6 deg inside its limit; at 0.15 m it
+        could not place above 27 levels (combined's 30 blocks need 28).
     shoulder_offset_m : float
         Horizontal offset of the shoulder axis from the yaw axis.
     upper_arm_m, forearm_m : float
@@ -142,7 +145,7 @@ class ArmConfig:
     """
 
     base_xy_m: tuple[float, float] = (0.0, -0.37)
-    shoulder_height_m: float = 0.15
+    shoulder_height_m: float = 0.23
     shoulder_offset_m: float = 0.02
     upper_arm_m: float = 0.18
     forearm_m: float = 0.16

@@ -141,6 +141,45 @@ def test_a_block_that_falls_off_while_being_placed_is_not_the_tower_falling(monk
     assert result.final_levels == 6
 
 
+def test_a_game_takes_no_block_its_arm_could_not_put_on_top():
+    """Kimura et al.'s robot puts every block it takes on top: on a 32-level tower the next
+    block would go on L32, beyond the arm's reach, so the game ends before it pulls one (it
+    ended in an error with the block in the hand, random seed 7)."""
+    robot = Robot.build(TowerSpec(levels=32), seed=0, dispersion=None, settle_s=0.3)
+    config = GameConfig(perception="truth")
+    strategy = _Scripted([Choice("L10S0", max_force_N=0.5)])
+    try:
+        result = Game(robot, strategy, config, seed=0).play()
+    finally:
+        robot.close()
+    assert result.attempts == 0 and not result.collapsed
+    assert result.end_reason.startswith("the arm cannot reach the top: "), result.end_reason
+    assert "L32S1" in result.end_reason
+
+
+def test_a_game_ends_when_its_arm_cannot_reach_where_the_block_goes(monkeypatch):
+    """A tower taller than the turn's check allowed for: the block stays in the hand, the
+    attempt says so, and the game ends (not a collapse, not an error)."""
+    from jenga_play import skills
+    from jenga_play.kinematics import UnreachableError
+
+    def out_of_reach(robot, name, *, level, slot, **_):
+        raise UnreachableError(f"target for L{level}S{slot}: the arm reaches 20-340 mm")
+
+    monkeypatch.setattr(skills, "place_on_top", out_of_reach)
+    records = []
+    strategy = _Scripted([Choice("L2S1", max_force_N=0.5), Choice("L3S1", max_force_N=0.5)])
+    config = GameConfig(levels=6, perception="truth", max_turns=3)
+    result = play(strategy, config, seed=1, on_attempt=records.append)
+    assert [r["outcome"] for r in records] == ["extracted"], records
+    assert not records[0]["placed"] and "placing failed: target for L6S1" in records[0]["reason"]
+    assert (
+        result.end_reason
+        == "the arm cannot reach the top: target for L6S1: the arm reaches 20-340 mm"
+    )
+    assert not result.collapsed and result.extracted == 1 and result.placed == 0
+
+
 def test_holes_below_the_top_stay_holes_whatever_a_look_says():
     memory = [[1, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 0]]
     look = [[1, 1, 1], [1, 1, 1], [1, 0, 1], [1, 1, 0]]

@@ -69,10 +69,13 @@ def test_every_level_of_an_18_level_tower_and_the_top_is_reachable_at_the_face()
     ("target", "message"),
     [
         ([0.0, 0.4, 0.2], "from the shoulder"),  # far beyond the tower: too far
-        ([0.0, -0.35, 0.15], "shoulder"),  # at the shoulder: the wrist would be behind it
+        (
+            [0.0, -0.35, CFG.shoulder_height_m],
+            "shoulder",
+        ),  # at the shoulder: the wrist would be behind it
         ([0.0, -0.37, 0.1], "yaw axis"),  # on the base's axis
         ([0.0, 0.05, 0.5], "from the shoulder"),  # far above
-        ([0.0, -0.16, 0.15], "elbow"),  # folded beyond the elbow's limit
+        ([0.0, -0.16, CFG.shoulder_height_m], "elbow"),  # folded beyond the elbow's limit
         ([0.0, -0.25, -0.3], "from the shoulder"),  # below the table
         ([float("nan"), 0.0, 0.1], "not a target"),
     ],
@@ -85,7 +88,7 @@ def test_unreachable_targets_raise_a_clear_error(target, message):
 
 def test_a_joint_limit_error_names_the_joint_and_the_excess():
     with pytest.raises(UnreachableError, match=r"elbow = -?\d+\.\d deg, \d+\.\d deg beyond"):
-        inverse([0.0, -0.16, 0.15], CFG)
+        inverse([0.0, -0.16, CFG.shoulder_height_m], CFG)
 
 
 def test_unreachable_error_is_a_jenga_error():

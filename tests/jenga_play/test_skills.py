@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from jenga_play import skills
+from jenga_play.kinematics import UnreachableError
 from jenga_play.margins import rank_candidates
 from jenga_play.opponents import place_exactly
 from jenga_play.perception import PerceptionConfig
@@ -343,6 +344,31 @@ def test_a_side_block_goes_on_beside_the_centre_above_the_home_height():
         assert "L19S0" in robot.world.present
         assert r.alignment["error_mm"] < 1.0  # measured 0.39 mm
         assert r.others_max_displacement_m < 0.001  # measured 0.53 mm
+    finally:
+        robot.close()
+
+
+def test_the_arm_places_on_the_highest_level_its_reach_check_allows_and_no_higher():
+    """The reach check and the arm agree: on a 31-level tower (0.465 m) the block goes on
+    L31, the last level the check allows; L32 it refuses, naming the slot and the reach.
+    (The arm's old 0.15 m shoulder ended every game near 27 levels: "puts the wrist 340.2 mm
+    from the shoulder; the arm reaches 20-340 mm".)"""
+    occupancy = [[1, 1, 1]] * 31 + [[1, 0, 0]]
+    robot = Robot.build(
+        TowerSpec(levels=32),
+        seed=0,
+        dispersion=None,
+        occupancy=occupancy,
+        parked=["L31S0"],
+        settle_s=0.3,
+    )
+    try:
+        skills.check_place_reach(robot, 31, 1)
+        with pytest.raises(UnreachableError, match=r"over L32S1 \(\d+ mm up\).*the arm reaches"):
+            skills.check_place_reach(robot, 32, 1)
+        r = place_on_top(robot, "L31S0", level=31, slot=1)
+        assert r.outcome == "placed", r.reason
+        assert r.alignment["error_mm"] < 1.0  # measured 0.03 mm
     finally:
         robot.close()
 

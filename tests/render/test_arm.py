@@ -110,7 +110,7 @@ def test_bad_configs_are_refused(bad):
 
 def test_the_shoulder_must_stand_above_the_floor():
     with pytest.raises(JengaError, match="above the floor"):
-        arm_urdf(CFG, floor_z_m=0.12)
+        arm_urdf(CFG, floor_z_m=CFG.shoulder_height_m - 0.03)
 
 
 def test_the_arm_is_an_occluder_and_contacts_name_it(rig):
