@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -164,10 +165,11 @@ def _cmd_trials(args: argparse.Namespace) -> int:
     report = write_report(args.out, baseline_dir=args.baseline)
     ex = [t["extracted"] for t in summary["trials"]]
     mean = sum(ex) / len(ex) if ex else 0.0
-    median = sorted(ex)[len(ex) // 2] if ex else 0
+    # The middle two's mean for an even count (sorted(ex)[n // 2] printed 17 for 8, 11, 17, 18).
+    median = statistics.median(ex) if ex else 0
     print(
         f"{args.protocol} / {args.strategy} ({summary['perception']}): {len(ex)} trials, "
-        f"blocks extracted mean {mean:.2f}, median {median}, max {max(ex, default=0)}; "
+        f"blocks extracted mean {mean:.2f}, median {median:g}, max {max(ex, default=0)}; "
         f"collapsed {sum(t['collapsed'] for t in summary['trials'])}; report {report}"
     )
     return 0

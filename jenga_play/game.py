@@ -39,7 +39,7 @@ from jenga_play.feasibility import FeasibilityConfig, FeasibilityPlanner
 from jenga_play.kinematics import UnreachableError
 from jenga_play.pull_watch import AnyWatch, PullWatch, PullWatchConfig, TruthWatch
 from jenga_play.rules import place_slot, top_level
-from jenga_play.skills import Robot, SkillConfig, SkillError
+from jenga_play.skills import GripBlockedError, Robot, SkillConfig, SkillError
 from jenga_play.strategies import Choice, Strategy, View, make_strategy
 from jenga_vision.errors import JengaError
 from jenga_vision.tower import (
@@ -167,6 +167,7 @@ class TrialResult:
     aborts_force: int = 0
     rejected_feasibility: int = 0
     failed: int = 0
+    skipped_blocked: int = 0
     collapsed: bool = False
     final_levels: int = 0
     placed: int = 0
@@ -338,6 +339,10 @@ class Game:
         self._placed_at: tuple[int, int] | None = None
         # Why the game must end after this attempt (the arm could not place its block).
         self._reach_end: str | None = None
+        # Blocks the jaws could not reach (a level-mate sticks out), with how many attempts
+        # their level had seen then: not offered again until one of its blocks is moved.
+        self._blocked: dict[str, int] = {}
+        self._level_attempts: dict[int, int] = {}
         self._look_rng = np.random.default_rng([seed, 11])
         self._perception_config = None
         if config.perception == "vision":
@@ -565,6 +570,16 @@ class Game:
                 watch_push=drag is not None or math.isfinite(choice.max_motion_mm),
                 **({"end": self.exit_ends[choice.name]} if choice.name in self.exit_ends else {}),
             )
+        except GripBlockedError:
+            # The hand feels the block in its way before it moves (no time spent, nothing
+            # touched): not an attempt. The robot remembers it until that level changes
+            # (measured: kimura2010 seed 13 counted 41 such failed attempts, up to 12 of one
+            # block, re-offered every turn).
+            lv = parse_block_name(choice.name)[0]
+            self._blocked[choice.name] = self._level_attempts.get(lv, 0)
+            r.attempts -= 1
+            r.skipped_blocked += 1
+            return "blocked", False
         except (SkillError, JengaError) as exc:
             # The robot's view was wrong (no block there), or the arm cannot do what the skill
             # asks (a target out of reach): a failed attempt, the game goes on.
@@ -585,6 +600,7 @@ class Game:
             self.strategy.record(choice, "failed", movement_mm=None, peak_force_N=0.0)
             self._record(rec)
             return "failed", False
+        self._moved_in_level(choice.name)
         movement = None if watch is None or watch.frames < 2 else round(watch.max_movement_mm, 4)
         dragged = None if drag is None or drag.frames < 2 else round(drag.max_movement_mm, 4)
         seen = [x for x in (watch, drag) if x is not None and x.triggered]
@@ -639,6 +655,16 @@ class Game:
         self._notify("attempt", rec, result, watch, drag)
         self._record(rec)
         return outcome, collapsed
+
+    def _moved_in_level(self, name: str) -> None:
+        """Count a move of a block of ``name``'s level (it may clear a blocked block's way)."""
+        lv = parse_block_name(name)[0]
+        self._level_attempts[lv] = self._level_attempts.get(lv, 0) + 1
+
+    def _still_blocked(self, name: str) -> bool:
+        """Whether ``name`` was found blocked and nothing in its level has moved since."""
+        seen = self._blocked.get(name)
+        return seen is not None and seen == self._level_attempts.get(parse_block_name(name)[0], 0)
 
     def _place(self, name: str) -> tuple[bool, bool, str, dict]:
         """Put the extracted block on top; (placed, collapsed, why, details)."""
@@ -724,7 +750,11 @@ class Game:
             stop = self._out_of_budget(reserve_s=self._longest_s["attempt"])
             if stop:
                 return stop
-            choices = [c for c in self.strategy.choices(view, self.rng) if c.name not in tried]
+            choices = [
+                c
+                for c in self.strategy.choices(view, self.rng)
+                if c.name not in tried and not self._still_blocked(c.name)
+            ]
             if not choices:
                 if rounds < cfg.max_rounds and self.strategy.next_round():
                     rounds += 1
@@ -769,6 +799,8 @@ class Game:
             r.loser = "opponent"
             return "the opponent has no move left"
         r.opponent_moves += 1
+        if move.block:
+            self._moved_in_level(move.block)
         collapsed, why, _ = self._judge(move.collapsed)
         rec = {
             "attempt": r.attempts + r.opponent_moves,

@@ -65,6 +65,7 @@ from render.turntable import Turntable, TurntableConfig, rotate_z
 from render.world import JengaWorld, PhysicsConfig
 
 __all__ = [
+    "GripBlockedError",
     "Robot",
     "SkillConfig",
     "SkillError",
@@ -94,6 +95,10 @@ AbortCheck = Callable[[float, float, "Robot"], bool]
 
 class SkillError(JengaError):
     """A skill was asked for something it cannot do (a missing block, a wrong slot kind)."""
+
+
+class GripBlockedError(SkillError):
+    """A block the jaws cannot reach: a block of its level sticks out beside the end to grip."""
 
 
 @dataclass(frozen=True)
@@ -1252,7 +1257,9 @@ def _clear_end(robot: Robot, name: str, asked: int | None, preferred: int) -> in
         if _neighbour_protrusion_m(robot, name, -end) <= _BLOCKING_PROTRUSION_M:
             return end
     sides = "its end" if asked is not None else "both its ends"
-    raise SkillError(f"{name} cannot be gripped: a block of its level sticks out beside {sides}")
+    raise GripBlockedError(
+        f"{name} cannot be gripped: a block of its level sticks out beside {sides}"
+    )
 
 
 def extract_side(

@@ -180,6 +180,30 @@ def test_a_game_ends_when_its_arm_cannot_reach_where_the_block_goes(monkeypatch)
     assert not result.collapsed and result.extracted == 1 and result.placed == 0
 
 
+def test_a_block_the_jaws_cannot_reach_is_no_attempt_and_is_not_offered_again():
+    """L2S2's level-mates stick out 20 mm beside both its ends: the hand refuses it before it
+    moves. That is not an attempt, and the robot does not reach for it again while nothing in
+    its level moves (kimura2010 seed 13 counted 41 such failed attempts)."""
+    config = GameConfig(levels=6, perception="truth", max_turns=2)
+    robot = build_robot(config, 1)
+    w = robot.world
+    for name, dy in (("L2S1", 0.02), ("L2S0", -0.02)):
+        pos, orn = w.block_pose(name)
+        w.remove_block(name)
+        w.restore_block(name, (np.asarray(pos) + np.array([0.0, dy, 0.0]), orn))
+    w.settle(0.3)
+    records = []
+    strategy = _Scripted([Choice(n, max_force_N=0.5) for n in ("L2S2", "L3S1", "L2S2", "L4S0")])
+    try:
+        result = Game(robot, strategy, config, seed=1, on_attempt=records.append).play()
+    finally:
+        robot.close()
+    assert [r["block"] for r in records] == ["L3S1", "L4S0"], records
+    assert [r["attempt"] for r in records] == [1, 2]
+    assert result.attempts == 2 and result.failed == 0 and result.skipped_blocked == 1
+    assert ("L2S2", "blocked") not in strategy.seen
+
+
 def test_holes_below_the_top_stay_holes_whatever_a_look_says():
     memory = [[1, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 0]]
     look = [[1, 1, 1], [1, 1, 1], [1, 0, 1], [1, 1, 0]]
