@@ -35,17 +35,23 @@ class FeasibilityConfig:
         Settling of the copy before the removal.
     watch_s : float
         How long the copy is watched after the removal.
+    max_drift_m : float
+        A removal whose copy moves more than this (any block, from its settled pose) is too
+        risky even when the copy stands: in ``combined`` games (seeds 0-3, 326 attempts),
+        blocks whose copy drifted 2-3 mm came out 0 times in 18 attempts and over 3 mm 2
+        times in 72, with 2 falls and 14 aborts for motion; under 1 mm, 55 of 222.
     """
 
     mode: str = "remove"
     settle_s: float = 0.3
     watch_s: float = 0.5
+    max_drift_m: float = 0.002
 
     def __post_init__(self) -> None:
         if self.mode not in ("remove", "pull"):
             raise JengaError(f"feasibility mode must be 'remove' or 'pull', got {self.mode!r}")
-        if not (self.settle_s >= 0 and self.watch_s > 0):
-            raise JengaError("feasibility settle_s >= 0 and watch_s > 0")
+        if not (self.settle_s >= 0 and self.watch_s > 0 and self.max_drift_m > 0):
+            raise JengaError("feasibility needs settle_s >= 0, watch_s > 0 and max_drift_m > 0")
 
 
 @dataclass(frozen=True)
@@ -154,12 +160,15 @@ class FeasibilityPlanner:
         else:
             world.remove_block(name)
             verdict = world.watch(self.config.watch_s)
-            feasible = not verdict.collapsed
             drift_mm = verdict.max_drift_m * 1000
-            if feasible:
-                reason = f"the copy stands (drift {drift_mm:.2f} mm)"
-            else:
+            limit_mm = self.config.max_drift_m * 1000
+            feasible = not verdict.collapsed and drift_mm <= limit_mm
+            if verdict.collapsed:
                 reason = f"the copy falls ({verdict.worst_block} moved {drift_mm:.1f} mm)"
+            elif not feasible:
+                reason = f"the copy moves {drift_mm:.2f} mm: too much (limit {limit_mm:.2f} mm)"
+            else:
+                reason = f"the copy stands (drift {drift_mm:.2f} mm)"
         answer = Feasibility(name, feasible, reason, time.perf_counter() - start)
         self._answers[name] = answer
         return answer

@@ -633,6 +633,7 @@ class Game:
             movement_mm=movement,
             drag_mm=dragged,
             others_max_displacement_mm=round(result.others_max_displacement_m * 1000, 4),
+            others_moved_most=_moved_most(result.others_displacement_m),
             placed=bool(placed and placed[0]),
             place=None if placed is None else placed[3],
             collapsed=collapsed,
@@ -745,6 +746,9 @@ class Game:
             except UnreachableError as exc:
                 return f"the arm cannot reach the top: {exc}"
         tried: set[str] = set()
+        # The planner's verdict does not depend on the force threshold: a block it rejected is
+        # not asked about again in this turn's later rounds (the tower is the same).
+        rejected: set[str] = set()
         rounds = 0
         while True:
             stop = self._out_of_budget(reserve_s=self._longest_s["attempt"])
@@ -753,7 +757,7 @@ class Game:
             choices = [
                 c
                 for c in self.strategy.choices(view, self.rng)
-                if c.name not in tried and not self._still_blocked(c.name)
+                if c.name not in tried | rejected and not self._still_blocked(c.name)
             ]
             if not choices:
                 if rounds < cfg.max_rounds and self.strategy.next_round():
@@ -764,6 +768,8 @@ class Game:
             choice = choices[0]
             tried.add(choice.name)
             outcome, collapsed = self._timed("attempt", self._attempt, choice, view)
+            if outcome == "rejected_feasibility":
+                rejected.add(choice.name)
             if collapsed:
                 self.result.collapsed = True
                 self.result.loser = "robot"
@@ -917,6 +923,19 @@ def build_robot(config: GameConfig, seed: int) -> Robot:
         settle_s=0.5,
     )
     return robot
+
+
+def _moved_most(moved_m: dict[str, float]) -> str | None:
+    """The block that had moved farthest by the end of a skill, as ``"L3S1 0.42 mm"``.
+
+    Truth, for the record only: a tower that creeps a little with every probe (measured: a
+    ``combined`` game's last eight force aborts left some block 0.5, 0.9, 1.8, 3.1 and 4.6 mm
+    off before it fell) shows where in the record.
+    """
+    if not moved_m:
+        return None
+    worst = max(moved_m, key=moved_m.get)
+    return f"{worst} {moved_m[worst] * 1000:.2f} mm"
 
 
 def play(

@@ -407,14 +407,18 @@ class _ForceJudgment(Strategy):
         """Learn from an attempt's outcome.
 
         A success sets the scale back and forgets the block; a force abort is remembered
-        with the threshold and the neighbourhood it came under.
+        with the threshold and the neighbourhood it came under. A motion abort is remembered
+        as stopped at any threshold: the tower moved under a force below the threshold, so a
+        higher one changes nothing (measured: a ``combined`` game retried a block that had
+        moved the top 1.57 mm at a threshold 3 % higher, and the tower fell).
         """
         if outcome == "extracted":
             self.scale = self.threshold_scale
             self.felt_tight.pop(choice.name, None)
-        elif outcome == "aborted_force" and self._view is not None:
+        elif outcome in ("aborted_force", "aborted_motion") and self._view is not None:
             hold = _neighbourhood(self._view, choice.name)
-            self.felt_tight[choice.name] = (choice.max_force_N, hold)
+            felt = choice.max_force_N if outcome == "aborted_force" else math.inf
+            self.felt_tight[choice.name] = (felt, hold)
 
     def next_round(self) -> bool:
         """Raise the threshold slightly (Kimura et al.'s section V-C), up to ``max_scale``."""
@@ -427,7 +431,10 @@ class _ForceJudgment(Strategy):
         """The threshold scale, and the thresholds blocks were stopped at (N)."""
         return {
             "threshold_scale": round(self.scale, 4),
-            "felt_tight": {n: round(t, 4) for n, (t, _) in sorted(self.felt_tight.items())},
+            "felt_tight": {
+                n: round(t, 4) if math.isfinite(t) else "moved the tower"
+                for n, (t, _) in sorted(self.felt_tight.items())
+            },
         }
 
 

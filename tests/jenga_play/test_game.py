@@ -10,7 +10,7 @@ import types
 import numpy as np
 import pytest
 
-from jenga_play.feasibility import FeasibilityPlanner
+from jenga_play.feasibility import FeasibilityConfig, FeasibilityPlanner
 from jenga_play.game import (
     Game,
     GameConfig,
@@ -42,6 +42,24 @@ def test_feasibility_planner_rejects_removals_that_fell_the_copy():
         assert not missing.feasible and "not in the perceived tower" in missing.reason
         impossible = [[1, 1, 1], [0, 0, 0], [1, 1, 1]]
         assert "cannot stand" in planner.check(impossible, "L2S0").reason
+
+
+def test_feasibility_planner_rejects_a_removal_whose_copy_stands_but_moves_too_much():
+    # Copies that stood but drifted 2-5 mm foretold falls and motion aborts in games; the
+    # limit is a setting: a removal that moves the copy 0.07 mm passes the default 2 mm and
+    # fails a 0.02 mm limit.
+    occ = full_occupancy(12)
+    occ[3] = [1, 0, 1]
+    with FeasibilityPlanner(TowerSpec()) as planner:
+        ok = planner.check(occ, "L5S0")
+        assert ok.feasible, ok.reason
+    drift_mm = float(ok.reason.split("drift ")[1].split(" mm")[0])
+    assert 0.02 < drift_mm < 2.0
+    with FeasibilityPlanner(TowerSpec(), FeasibilityConfig(max_drift_m=2e-5)) as strict:
+        bad = strict.check(occ, "L5S0")
+    assert not bad.feasible and "too much" in bad.reason, bad.reason
+    with pytest.raises(JengaError, match="max_drift_m"):
+        FeasibilityConfig(max_drift_m=0.0)
 
 
 class _Scripted(Strategy):

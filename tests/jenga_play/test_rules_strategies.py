@@ -230,3 +230,20 @@ def test_random_strategy_is_seeded_and_legal():
 def test_unknown_strategy_is_a_clear_error():
     with pytest.raises(JengaError, match="unknown strategy 'greedy'"):
         make_strategy("greedy")
+
+
+def test_combined_does_not_pull_a_block_that_moved_the_tower_again_at_any_threshold():
+    # The tower moved under a force below the threshold: a raise changes nothing (a game
+    # retried such a block 3 % higher and the tower fell), a removal beside it may.
+    s = Combined()
+    view = _view(12)
+    rng = np.random.default_rng(0)
+    first = s.choices(view, rng)[0]
+    level = int(first.name[1 : first.name.index("S")])
+    s.record(first, "aborted_motion", movement_mm=1.6, peak_force_N=0.05)
+    while s.next_round():
+        assert first.name not in [c.name for c in s.choices(view, rng)]
+    assert s.state()["felt_tight"] == {first.name: "moved the tower"}
+    taken = [list(r) for r in full_occupancy(12)]
+    taken[level + 1][1] = 0
+    assert first.name in [c.name for c in s.choices(View(tuple(map(tuple, taken))), rng)]
