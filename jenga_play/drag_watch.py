@@ -15,6 +15,12 @@ band of the levels above and below with pyramidal Lucas-Kanade flow, and each bl
 those levels reads the median of its tracks' displacement along the pull. The largest is the
 drag; above the choice's threshold the pull is aborted.
 
+Both side faces are watched: a side block's pull drags the end of each block above it that
+lies over it, which turns that block about its other end (measured: kimura2010 seed 1's L17S2
+pull turned L18S0 until its near end had gone 5 mm while the far face read 0.46 mm). The face
+on the pulled block's side sees those ends; the jaws there stay within the pulled level's band
+(10 mm fingers on a 15 mm block), whose tracks are left out.
+
 Measured before it was built (``runs/tools/drag_series.py``, a centre push of L9S1 of seed 0's
 18-level tower): the block above (L10S0) went 0.7, 1.3, 1.9, 2.4, 3.2, 4.1 and 5.0 mm at
 0.1 s intervals after the nail met the block: a drag builds over a second, which a 10 frames/s
@@ -27,8 +33,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import pybullet
 
 from jenga_play.pull_watch import PullWatchConfig, _TopWatch, render_top
+from jenga_vision.errors import JengaError
 from jenga_vision.motion import MotionConfig, MotionMonitor, MotionResult, TowerRegion
 from jenga_vision.tower import parse_block_name
 from render.camera import CameraConfig, make_camera
@@ -61,6 +69,9 @@ class DragWatchConfig:
     fov_deg : float
         Vertical field of view: at 0.35 m, 12 degrees span 74 mm (three levels and room),
         0.31 mm a pixel at 240 rows.
+    faces : tuple of str
+        The side faces watched: ``"far"`` (away from the pulled block) and ``"near"`` (on its
+        side; for a centre block, the other face).
     """
 
     every_s: float = 0.1
@@ -69,14 +80,24 @@ class DragWatchConfig:
     noise_sd: float = 1.5
     distance_m: float = 0.35
     fov_deg: float = 12.0
+    faces: tuple[str, ...] = ("far", "near")
+
+    def __post_init__(self) -> None:
+        if not self.faces or any(f not in ("far", "near") for f in self.faces):
+            raise JengaError(f"DragWatchConfig.faces: 'far' and/or 'near', got {self.faces!r}")
+        if len(set(self.faces)) != len(self.faces):
+            raise JengaError(f"DragWatchConfig.faces names a face twice: {self.faces!r}")
 
 
-def side_face(world: JengaWorld, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The side face the drag watch looks at while ``name`` is pulled (world frame).
+def side_face(
+    world: JengaWorld, name: str, *, near: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A side face the drag watch looks at while ``name`` is pulled (world frame).
 
     Returns the face's centre, its outward normal and the pull axis (unit, horizontal). The
-    face is parallel to the block's axis, on the side of the tower away from the block (a side
-    block's jaws pass on its outer side: from there they would hide the band).
+    face is parallel to the block's axis, on the side of the tower away from the block, or
+    with ``near`` on the block's side (where the ends of the blocks above and below that lie
+    over it show).
     """
     level, _ = parse_block_name(name)
     spec = world.spec
@@ -86,6 +107,8 @@ def side_face(world: JengaWorld, name: str) -> tuple[np.ndarray, np.ndarray, np.
     normal_t = np.array([axis_t[1], -axis_t[0], 0.0])
     pos_t = rot.T @ world.block_pose(name)[0] if name in world.present else np.zeros(3)
     if float(pos_t @ normal_t) > 1e-4:
+        normal_t = -normal_t
+    if near:
         normal_t = -normal_t
     h = spec.block_height_m
     centre_t = normal_t * spec.face_width_m / 2.0 + np.array([0.0, 0.0, (level + 0.5) * h])
@@ -133,6 +156,75 @@ def _band_corners(
     return np.array([far + up * z0, near + up * z0, near + up * z1, far + up * z1])
 
 
+class _Face:
+    """One side face's camera, band and tracks, and each watched block end's drag."""
+
+    def __init__(self, world: JengaWorld, name: str, near: bool, config: DragWatchConfig):
+        level, _ = parse_block_name(name)
+        lo, hi = max(level - 1, 0), min(level + 1, world.levels - 1)
+        self.label = "near" if near else "far"
+        self.lowest = lo
+        self.watched = tuple(lv for lv in (lo, hi) if lv != level)
+        centre, normal, axis = side_face(world, name, near=near)
+        self.camera = _camera(centre, normal, config)
+        corners = self.camera.project(_band_corners(world, centre, axis, level, lo, hi))
+        size_mm = (
+            world.spec.face_width_m * 1000.0,
+            (hi - lo + 1) * world.spec.block_height_m * 1000.0,
+        )
+        self.region = TowerRegion.from_face_corners(corners, size_mm)
+        self.monitor = MotionMonitor(self.region, _BAND_MOTION)
+        self.end_last_mm: dict[tuple[int, int], float] = {}
+        self.end_carry_mm: dict[tuple[int, int], float] = {}
+        self.last: MotionResult | None = None
+        self.image: np.ndarray | None = None
+        self.worst = ""
+
+    def measure(self, world: JengaWorld, rng: np.random.Generator, noise_sd: float):
+        """The drag seen from this face now (mm), or None for a lost frame."""
+        self.image = render_top(world, self.camera, rng=rng, noise_sd=noise_sd)
+        result = self.monitor.update(self.image)
+        self.last = result
+        if result.movement_mm is None:
+            if result.reselected:
+                self.end_carry_mm = dict(self.end_last_mm)
+            return None
+        return self._end_drag_mm(world, result)
+
+    def _end_drag_mm(self, world: JengaWorld, result: MotionResult) -> float:
+        """The largest median displacement along the pull of one block end (mm).
+
+        Tracks on the pulled level's band are left out (its outer block's side face; the
+        pulled block itself may be behind it). Of the levels above and below, each block end
+        (a third of the face's width) reads the median of the tracks that started on it.
+        """
+        spec = world.spec
+        ref, now = np.asarray(result.reference_xy, float), np.asarray(result.points_xy, float)
+        h_mm, third_mm = spec.block_height_m * 1000.0, spec.face_width_m * 1000.0 / 3.0
+        measured: dict[tuple[int, int], float] = {}
+        if len(ref) >= _MIN_END_TRACKS and ref.shape == now.shape:
+            start = self.region.to_plane(ref)
+            moved = self.region.to_plane(now) - start
+            row = self.lowest + np.floor(start[:, 1] / h_mm).astype(int)
+            col = np.clip(np.floor(start[:, 0] / third_mm).astype(int), 0, 2)
+            for lv in self.watched:
+                for c in range(3):
+                    on = (row == lv) & (col == c)
+                    if np.count_nonzero(on) >= _MIN_END_TRACKS:
+                        measured[(lv, c)] = float(np.median(moved[on, 0]))
+        now_mm = dict(self.end_last_mm)
+        for key, value in measured.items():
+            now_mm[key] = value + self.end_carry_mm.get(key, 0.0)
+        self.end_last_mm = now_mm
+        if result.reselected:
+            self.end_carry_mm = dict(now_mm)
+        if not now_mm:
+            return 0.0
+        key = max(now_mm, key=lambda k: abs(now_mm[k]))
+        self.worst = f"level {key[0]}"
+        return abs(now_mm[key])
+
+
 class DragWatch(_TopWatch):
     """An abort check for a pull: the largest drag of a block end of the levels beside it.
 
@@ -144,9 +236,9 @@ class DragWatch(_TopWatch):
         The block being pulled.
     threshold_mm : float
         Abort when a block end of the level above or below has moved more than this along
-        the pull since the first frame.
+        the pull since the first frame, seen from either watched face.
     config : DragWatchConfig
-        The side camera.
+        The side cameras.
     rng : numpy.random.Generator
         Sensor noise.
     """
@@ -166,80 +258,31 @@ class DragWatch(_TopWatch):
         self.name = name
         self.drag_config = config
         self.rng = rng
-        self.camera = None
-        self.region: TowerRegion | None = None
-        self.monitor: MotionMonitor | None = None
-        self._lowest = 0  # the band's lowest level
-        self._watched: tuple[int, ...] = ()  # the levels beside the block in it
-        self._end_last_mm: dict[tuple[int, int], float] = {}
-        self._end_carry_mm: dict[tuple[int, int], float] = {}
+        self.faces: list[_Face] = []
         self.worst = ""
 
     def _start(self) -> None:
-        # The skill turns the table to the block after the watch is made: the camera is aimed
-        # with the reference frame, when the pull begins.
-        w = self.world
-        level, _ = parse_block_name(self.name)
-        lo, hi = max(level - 1, 0), min(level + 1, w.levels - 1)
-        self._lowest = lo
-        self._watched = tuple(lv for lv in (lo, hi) if lv != level)
-        centre, normal, axis = side_face(w, self.name)
-        self.camera = _camera(centre, normal, self.drag_config)
-        corners = self.camera.project(_band_corners(w, centre, axis, level, lo, hi))
-        size_mm = (w.spec.face_width_m * 1000.0, (hi - lo + 1) * w.spec.block_height_m * 1000.0)
-        self.region = TowerRegion.from_face_corners(corners, size_mm)
-        self.monitor = MotionMonitor(self.region, _BAND_MOTION)
+        # The skill turns the table to the block after the watch is made: the cameras are
+        # aimed with the reference frame, when the pull begins.
+        self.faces = [
+            _Face(self.world, self.name, f == "near", self.drag_config)
+            for f in self.drag_config.faces
+        ]
 
     def _forget(self) -> None:
-        self.camera, self.region, self.monitor = None, None, None
-        self._end_last_mm, self._end_carry_mm = {}, {}
+        self.faces = []
 
     def _measure(self) -> float | None:
-        if self.monitor is None:
+        if not self.faces:
             self._start()
-        image = render_top(
-            self.world, self.camera, rng=self.rng, noise_sd=self.drag_config.noise_sd
-        )
-        result = self.monitor.update(image)
-        self.last, self.last_image = result, image
-        if result.movement_mm is None:
-            if result.reselected:
-                self._end_carry_mm = dict(self._end_last_mm)
-            return None
-        return self._end_drag_mm(result)
-
-    def _end_drag_mm(self, result: MotionResult) -> float:
-        """The largest median displacement along the pull of one block end (mm).
-
-        Tracks on the pulled level's band are left out (its outer block's side face; the
-        pulled block itself may be behind it). Of the levels above and below, each block end
-        (a third of the face's width) reads the median of the tracks that started on it.
-        """
-        spec = self.world.spec
-        ref, now = np.asarray(result.reference_xy, float), np.asarray(result.points_xy, float)
-        h_mm, third_mm = spec.block_height_m * 1000.0, spec.face_width_m * 1000.0 / 3.0
-        measured: dict[tuple[int, int], float] = {}
-        if len(ref) >= _MIN_END_TRACKS and ref.shape == now.shape:
-            start = self.region.to_plane(ref)
-            moved = self.region.to_plane(now) - start
-            row = self._lowest + np.floor(start[:, 1] / h_mm).astype(int)
-            col = np.clip(np.floor(start[:, 0] / third_mm).astype(int), 0, 2)
-            for lv in self._watched:
-                for c in range(3):
-                    on = (row == lv) & (col == c)
-                    if np.count_nonzero(on) >= _MIN_END_TRACKS:
-                        measured[(lv, c)] = float(np.median(moved[on, 0]))
-        now_mm = dict(self._end_last_mm)
-        for key, value in measured.items():
-            now_mm[key] = value + self._end_carry_mm.get(key, 0.0)
-        self._end_last_mm = now_mm
-        if result.reselected:
-            self._end_carry_mm = dict(now_mm)
-        if not now_mm:
-            return 0.0
-        key = max(now_mm, key=lambda k: abs(now_mm[k]))
-        self.worst = f"level {key[0]}"
-        return abs(now_mm[key])
+        read = [(f, f.measure(self.world, self.rng, self.drag_config.noise_sd)) for f in self.faces]
+        seen = [(f, m) for f, m in read if m is not None]
+        # The face that saw most is the one shown (its frame and tracks in the recording).
+        face, movement = max(seen, key=lambda fm: fm[1]) if seen else (read[0][0], None)
+        self.last, self.last_image = face.last, face.image
+        if movement is not None:
+            self.worst = f"{face.worst} ({face.label} face)"
+        return movement
 
     def _what_moved(self, movement_mm: float) -> str:
         return f"a block of {self.worst} moved {movement_mm:.2f} mm along the pull"
@@ -248,8 +291,8 @@ class DragWatch(_TopWatch):
 class TruthDragWatch(_TopWatch):
     """The same abort check with the simulator's truth for the eyes (labelled runs only).
 
-    The drag is the largest displacement along the pull of a block of the levels above and
-    below since the pull began.
+    The drag is the largest displacement along the pull of a block end of the levels above
+    and below since the pull began (an end: a block dragged at one end turns about the other).
     """
 
     source = ", truth"
@@ -277,11 +320,11 @@ class TruthDragWatch(_TopWatch):
             level, _ = parse_block_name(self.name)
             self._axis = side_face(w, self.name)[2]
             self._start = {
-                n: w.block_pose(n)[0] for n in w.present if abs(parse_block_name(n)[0] - level) == 1
+                n: self._ends(n) for n in w.present if abs(parse_block_name(n)[0] - level) == 1
             }
             return 0.0
         moved = {
-            n: abs(float((w.block_pose(n)[0] - p) @ self._axis)) * 1000
+            n: float(np.max(np.abs((self._ends(n) - p) @ self._axis))) * 1000
             for n, p in self._start.items()
             if n in w.present
         }
@@ -290,5 +333,16 @@ class TruthDragWatch(_TopWatch):
         self.worst = max(moved, key=moved.get)
         return moved[self.worst]
 
+    def _ends(self, name: str) -> np.ndarray:
+        """The centres of a block's two end faces (world, (2, 3))."""
+        pos, orn = self.world.block_pose(name)
+        axis = _block_axis_3d(orn) * self.world.spec.block_length_m / 2.0
+        return np.array([pos - axis, pos + axis])
+
     def _what_moved(self, movement_mm: float) -> str:
         return f"a block of {self.worst} moved {movement_mm:.2f} mm along the pull"
+
+
+def _block_axis_3d(orn) -> np.ndarray:
+    """A block's long axis (its body x) in the world."""
+    return np.asarray(pybullet.getMatrixFromQuaternion(list(orn))).reshape(3, 3)[:, 0]

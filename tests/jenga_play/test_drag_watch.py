@@ -6,12 +6,14 @@ distance, and must stop the centre push that, unwatched, drags the level above 5
 """
 
 import numpy as np
+import pybullet
 import pytest
 
 from jenga_play import skills
-from jenga_play.drag_watch import DragWatch, TruthDragWatch, side_face
+from jenga_play.drag_watch import DragWatch, DragWatchConfig, TruthDragWatch, side_face
 from jenga_play.game import GameConfig, build_robot
 from jenga_play.pull_watch import AnyWatch, PullWatch
+from jenga_vision.errors import JengaError
 from render.appearance import draw_look
 from render.frames import apply_look
 
@@ -78,3 +80,50 @@ def test_the_side_camera_stops_a_centre_push_that_drags_the_level_above_into_a_f
         assert res.collapsed and "L10S0 moved" in res.reason, res.reason
     finally:
         r.close()
+
+
+def test_the_near_side_camera_sees_a_block_above_turned_by_its_end_the_far_one_cannot(robot):
+    # A side block's pull drags the end of each block above that lies over it: the block turns
+    # about its other end (seed 1's L17S2 pull turned L18S0 until its near end had gone 5 mm
+    # while the far face read 0.46 mm, and the tower fell).
+    w, name = robot.world, "L9S0"
+    robot.face_block(name)
+    both = DragWatch(w, name, 1.0, rng=np.random.default_rng(0))
+    far = DragWatch(
+        w, name, 1.0, config=DragWatchConfig(faces=("far",)), rng=np.random.default_rng(0)
+    )
+    truth = TruthDragWatch(w, name, 1.0)
+    t = w.time_s
+    assert not both(t, 0.0) and not far(t, 0.0) and not truth(t, 0.0)
+    axis = side_face(w, name)[2]
+    body = w.block_ids["L10S1"]
+    start, orn = w.block_pose("L10S1")
+    along = np.asarray(pybullet.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 0]
+    ends = [np.asarray(start) + k * along * 0.0375 for k in (-1, 1)]
+    block = np.asarray(w.block_pose(name)[0])
+    pivot = max(ends, key=lambda e: np.linalg.norm((e - block)[:2]))  # the far end
+    read = []
+    for i, shift_mm in enumerate([0.0, 0.0, 0.5, 1.0, 1.5], start=1):
+        # Turn about the far end until the near end has gone shift_mm along the pull.
+        turn = np.sign(np.cross(start - pivot, axis)[2]) * shift_mm / 75.0
+        yaw = pybullet.getQuaternionFromEuler([0.0, 0.0, turn])
+        pos = pivot + np.asarray(pybullet.rotateVector(yaw, (np.asarray(start) - pivot).tolist()))
+        w.client.resetBasePositionAndOrientation(
+            body, pos.tolist(), pybullet.multiplyTransforms([0, 0, 0], yaw, [0, 0, 0], orn)[1]
+        )
+        stops = both(t + 0.1 * i, 0.0), far(t + 0.1 * i, 0.0), truth(t + 0.1 * i, 0.0)
+        read.append((shift_mm, both.series[-1][1], far.series[-1][1], truth.series[-1][1], stops))
+    w.client.resetBasePositionAndOrientation(body, list(start), orn)
+    for shift_mm, seen, seen_far, true, stops in read:
+        assert true == pytest.approx(shift_mm, abs=0.02), read
+        assert seen == pytest.approx(shift_mm, abs=0.2), read  # measured: 0.50, 1.01, 1.50
+        assert seen_far < 0.3, read  # measured: 0.01-0.04
+        assert stops[0] == (seen > 1.0) and not stops[1]
+    assert "level 10 (near face)" in both.reason, both.reason
+
+
+def test_a_drag_watch_watches_named_faces_only():
+    with pytest.raises(JengaError, match="faces"):
+        DragWatchConfig(faces=("top",))
+    with pytest.raises(JengaError, match="twice"):
+        DragWatchConfig(faces=("near", "near"))
