@@ -51,6 +51,13 @@ _MIN_END_TRACKS = 4
 #: Features half a tracking window inside the band, so that none sees the pulled level.
 _BAND_MOTION = MotionConfig(inset_px=6, max_features=200, min_features=8)
 
+#: Tracks that start this close to the pulled block's band are left out (on the face where it
+#: is the pulled level's visible block, a side block's own side): the gaps between
+#: levels give the strongest corners, and a tracking window there also sees the pulled block,
+#: which on the near face moves with the pull (measured in games: 1.0-1.2 mm read on the near
+#: face while no block beside the pulled one moved more than 0.26 mm).
+_PULLED_MARGIN_MM = 3.0
+
 
 @dataclass(frozen=True)
 class DragWatchConfig:
@@ -160,10 +167,13 @@ class _Face:
     """One side face's camera, band and tracks, and each watched block end's drag."""
 
     def __init__(self, world: JengaWorld, name: str, near: bool, config: DragWatchConfig):
-        level, _ = parse_block_name(name)
+        level, slot = parse_block_name(name)
         lo, hi = max(level - 1, 0), min(level + 1, world.levels - 1)
         self.label = "near" if near else "far"
         self.lowest = lo
+        self.level = level
+        # On a side block's own side, the pulled level's band is the pulled block itself.
+        self.margin_mm = _PULLED_MARGIN_MM if near and slot != 1 else 0.0
         self.watched = tuple(lv for lv in (lo, hi) if lv != level)
         centre, normal, axis = side_face(world, name, near=near)
         self.camera = _camera(centre, normal, config)
@@ -207,9 +217,13 @@ class _Face:
             moved = self.region.to_plane(now) - start
             row = self.lowest + np.floor(start[:, 1] / h_mm).astype(int)
             col = np.clip(np.floor(start[:, 0] / third_mm).astype(int), 0, 2)
+            pulled_lo = (self.level - self.lowest) * h_mm
+            clear = (start[:, 1] < pulled_lo - self.margin_mm) | (
+                start[:, 1] > pulled_lo + h_mm + self.margin_mm
+            )
             for lv in self.watched:
                 for c in range(3):
-                    on = (row == lv) & (col == c)
+                    on = (row == lv) & (col == c) & clear
                     if np.count_nonzero(on) >= _MIN_END_TRACKS:
                         measured[(lv, c)] = float(np.median(moved[on, 0]))
         now_mm = dict(self.end_last_mm)

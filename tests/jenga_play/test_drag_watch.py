@@ -127,3 +127,20 @@ def test_a_drag_watch_watches_named_faces_only():
         DragWatchConfig(faces=("top",))
     with pytest.raises(JengaError, match="twice"):
         DragWatchConfig(faces=("near", "near"))
+
+
+def test_the_near_side_camera_does_not_read_the_pulled_block_as_a_drag():
+    # On a side block's own side the pulled level's band is the pulled block: tracks on the
+    # gaps beside it moved with it (seed 0's L10S0 came out with the level above still, truth
+    # 0.08 mm, while the near face read 1.14 mm and would have stopped it; now 0.22 mm).
+    r = _robot()
+    try:
+        w, name = r.world, "L10S0"
+        drag = DragWatch(w, name, 1.0, rng=np.random.default_rng(0))
+        truth = TruthDragWatch(w, name, 99.0)
+        res = skills.extract(r, name, should_abort=AnyWatch(drag, truth))
+        assert res.outcome == "extracted", res.reason
+        assert truth.max_movement_mm < 0.2 and not drag.triggered
+        assert drag.max_movement_mm < 0.5, drag.max_movement_mm
+    finally:
+        r.close()
