@@ -928,9 +928,9 @@ def build_robot(config: GameConfig, seed: int) -> Robot:
 def _moved_most(moved_m: dict[str, float]) -> str | None:
     """The block that had moved farthest by the end of a skill, as ``"L3S1 0.42 mm"``.
 
-    Truth, for the record only: a tower that creeps a little with every probe (measured: a
-    ``combined`` game's last eight force aborts left some block 0.5, 0.9, 1.8, 3.1 and 4.6 mm
-    off before it fell) shows where in the record.
+    Truth, for the record only: a tower that creeps a little with every probe (measured: in a
+    ``combined`` game's last force aborts some block moved 0.6, 0.9, 1.8, 3.1 and 4.6 mm, and
+    then a block of level 1 slid off) shows where in the record.
     """
     if not moved_m:
         return None
