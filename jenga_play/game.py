@@ -754,10 +754,11 @@ class Game:
             stop = self._out_of_budget(reserve_s=self._longest_s["attempt"])
             if stop:
                 return stop
+            skip = tried | rejected
             choices = [
                 c
                 for c in self.strategy.choices(view, self.rng)
-                if c.name not in tried | rejected and not self._still_blocked(c.name)
+                if c.name not in skip and not self._still_blocked(c.name)
             ]
             if not choices:
                 if rounds < cfg.max_rounds and self.strategy.next_round():

@@ -1642,6 +1642,11 @@ _CARRY_SLACK_M = 0.001
 _CARRY_CLIMBS = 3
 
 
+def _level_axis_t(level: int) -> np.ndarray:
+    """The long axis of a level's blocks in the tower frame (``TowerSpec.long_axis``)."""
+    return np.array([0.0, 1.0, 0.0]) if level % 2 == 0 else np.array([1.0, 0.0, 0.0])
+
+
 def check_place_reach(robot: Robot, level: int, slot: int, *, margin_m: float = 0.01) -> None:
     """Raise when the arm cannot carry a block over slot ``L{level}S{slot}`` and lower it.
 
@@ -1660,7 +1665,7 @@ def check_place_reach(robot: Robot, level: int, slot: int, *, margin_m: float = 
     spec, cfg = robot.world.spec, robot.arm.config
     h = spec.block_height_m
     nx, ny = spec.slot_center_xy_m(level, slot)
-    axis_t = np.array([0.0, 1.0, 0.0]) if level % 2 == 0 else np.array([1.0, 0.0, 0.0])
+    axis_t = _level_axis_t(level)
     angle, sign = robot.aligning_angle(np.array([nx, ny, 0.0]), axis_t)
     rot = rotate_z(angle)
     toward_arm = rot @ (axis_t * sign)
@@ -1702,7 +1707,7 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
         default=0.0,
     )
     nominal_t = np.array([nx, ny, support + dims.height_m / 2.0])
-    axis_t = np.array([0.0, 1.0, 0.0]) if level % 2 == 0 else np.array([1.0, 0.0, 0.0])
+    axis_t = _level_axis_t(level)
     # Slots lie along x on even levels and along y on odd ones; a side block goes a little out,
     # and clear of where the level's centre block really lies (a side block lowered onto the
     # edge of a centre placed 0.3 mm off rests on it, tilted, 6 mm high: measured, a fall).
