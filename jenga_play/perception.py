@@ -36,6 +36,12 @@ Face corners come from what the robot knows without looking: its calibrated came
 turntable's encoder and the nominal tower (levels times the block height), not from the
 simulated blocks' poses. The dispersed tower's real top differs from the nominal by about a
 millimetre (measured 0.5-1.4 mm low on 9-30 levels), a tenth of a level.
+The tower does not stay where it was built, though: in play it slides a little on its bottom
+level with every attempt (about 0.1 mm, so 6 mm after 60 attempts of an 18-level game), and
+at 4-6 mm off the nominal corners the camera read side blocks of the bottom levels as holes (5
+to 10 such cells by the end of every ``combined`` game of seeds 0-3, which the game then
+believed for good). So the pipeline registers each view's face sideways from the image
+(:mod:`jenga_vision.registration`, up to 12 mm) before it reads the cells.
 
 Merging views
 -------------
@@ -80,6 +86,7 @@ import numpy as np
 from jenga_play.skills import Robot
 from jenga_vision.errors import JengaError
 from jenga_vision.pipeline import BlockPipeline, FrameResult, PipelineConfig
+from jenga_vision.registration import RegisterConfig
 from jenga_vision.tower import SLOTS, TowerSpec, block_name
 from render.appearance import AppearanceConfig, SceneLook, draw_look
 from render.camera import Camera, CameraConfig, front_camera_config, make_camera
@@ -150,7 +157,8 @@ class PerceptionConfig:
         more view with the default angles), and read a top-level side cell from the view
         where it lies on the camera's far side (see the module notes).
     pipeline : PipelineConfig
-        The block pipeline's settings (its tower becomes the world's).
+        The block pipeline's settings (its tower becomes the world's). By default it registers
+        the face sideways within 12 mm (see the module notes).
     """
 
     width_px: int = 640
@@ -167,7 +175,9 @@ class PerceptionConfig:
     debug: bool = False
     odd_face: str = "below"
     read_top_from_both_sides: bool = True
-    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+    pipeline: PipelineConfig = field(
+        default_factory=lambda: PipelineConfig(register=RegisterConfig(search_mm=12.0))
+    )
 
     def __post_init__(self) -> None:
         if not self.view_angles_deg:
@@ -267,6 +277,7 @@ class PerceivedView:
             "blocks": len(self.result.blocks),
             "timing_ms": {k: round(v, 3) for k, v in self.result.timing_ms.items()},
             "errors": self.errors,
+            "face_shift_mm": round(self.result.face_shift_mm, 3),
         }
 
 

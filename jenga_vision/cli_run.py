@@ -22,6 +22,7 @@ from tqdm import tqdm
 from jenga_vision.errors import JengaError
 from jenga_vision.homography import RectifyConfig
 from jenga_vision.pipeline import PipelineConfig
+from jenga_vision.registration import RegisterConfig
 
 __all__ = ["register", "run_bench", "run_run"]
 
@@ -73,6 +74,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="add this to every face corner (for corners annotated in another pixel "
         "convention); default 0,0",
     )
+    r.add_argument(
+        "--register-mm",
+        type=float,
+        default=0.0,
+        metavar="MM",
+        help="find each face up to MM mm sideways of its corners (a tower that slid, or "
+        "corners clicked roughly); default 0: the corners as given",
+    )
     r.add_argument("--json", action="store_true", help="print the summary and metrics as JSON")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=run_run)
@@ -102,7 +111,10 @@ def run_run(args: argparse.Namespace) -> int:
     """``jenga-vision run``."""
     from jenga_vision.runner import load_manifest_lenient, run_imageset
 
-    config = PipelineConfig(rectify=RectifyConfig(corner_offset_px=tuple(args.corner_offset_px)))
+    config = PipelineConfig(
+        rectify=RectifyConfig(corner_offset_px=tuple(args.corner_offset_px)),
+        register=RegisterConfig(search_mm=args.register_mm),
+    )
     track = {"auto": None, "on": True, "off": False}[args.track]
     manifest, _, _ = load_manifest_lenient(args.set)  # fails early, in one line
     recorder = None

@@ -50,6 +50,12 @@ from jenga_vision.homography import (
 )
 from jenga_vision.layout import FaceCells, face_cells
 from jenga_vision.pose import PoseConfig, PoseEstimator
+from jenga_vision.registration import (
+    RegisterConfig,
+    face_level_shifts_mm,
+    face_shift_mm,
+    shift_face_corners,
+)
 from jenga_vision.snakes import SnakeConfig, SnakeRefiner, rectangle_snakes
 from jenga_vision.tower import TowerSpec, block_name
 from jenga_vision.tracking import (
@@ -103,6 +109,7 @@ class PipelineConfig:
     """Every stage's settings, and the tower the face belongs to."""
 
     rectify: RectifyConfig = field(default_factory=RectifyConfig)
+    register: RegisterConfig = field(default_factory=RegisterConfig)
     candidates: CandidateConfig = field(default_factory=CandidateConfig)
     holes: HoleConfig = field(default_factory=HoleConfig)
     assignment: AssignmentConfig = field(default_factory=AssignmentConfig)
@@ -163,6 +170,10 @@ class FrameResult:
     blocks: list
     timing_ms: dict
     debug: FrameDebug | None = None
+    # How far registration moved the face from its given corners (mm, to the right), and
+    # each level's shift where the levels below a slide were read at their own.
+    face_shift_mm: float = 0.0
+    level_shifts_mm: tuple[float, ...] | None = None
 
     def to_dict(self, image: str) -> dict:
         """The contract's frame object."""
@@ -235,10 +246,8 @@ class BlockPipeline:
         """
         cfg = self.config
         clock = time.perf_counter
-        timing: dict[str, float] = {}
         t_start = clock()
         image = check_image(image)
-        h_img, w_img = image.shape[:2]
         corners = frame.get("face_corners_px")
         if corners is None:
             raise JengaError("the frame has no face_corners_px")
@@ -249,7 +258,49 @@ class BlockPipeline:
                 "front face"
             )
         face = self.rectifier.face_frame(frame, cfg.tower)
-        H = face_homography(self.rectifier.corners(corners), face, image_size=(w_img, h_img))
+        corners = self.rectifier.corners(corners)
+        if cfg.register.search_mm <= 0:
+            return self._read(image, frame, face, corners, 0.0, track, debug, t_start)
+        reg = cfg.register
+        options = {"search_mm": reg.search_mm, "mm_per_px": reg.mm_per_px, "band": reg.band}
+        if track:
+            # One shift: a sequence's tracks live on one face.
+            shift = face_shift_mm(image, corners, face, **options)
+            return self._read(image, frame, face, corners, shift, track, debug, t_start)
+        shifts = face_level_shifts_mm(image, corners, face, **options)
+        upper = self._read(image, frame, face, corners, float(shifts[-1]), False, debug, t_start)
+        if shifts[0] == shifts[-1]:
+            return upper
+        # The tower slid: the levels below the slide are read at their own shift.
+        split = int(np.argmax(shifts == shifts[-1]))
+        lower = self._read(image, frame, face, corners, float(shifts[0]), False, False, clock())
+        upper.occupancy[:split] = lower.occupancy[:split]
+        upper.blocks = [b for b in lower.blocks if b.level < split] + [
+            b for b in upper.blocks if b.level >= split
+        ]
+        for key, ms in lower.timing_ms.items():
+            upper.timing_ms[key] = upper.timing_ms.get(key, 0.0) + ms
+        upper.level_shifts_mm = tuple(float(v) for v in shifts)
+        return upper
+
+    def _read(
+        self,
+        image: np.ndarray,
+        frame: dict,
+        face: FaceFrame,
+        corners: np.ndarray,
+        shift: float,
+        track: bool,
+        debug: bool,
+        t_start: float,
+    ) -> FrameResult:
+        """Stages 1-6 on a frame whose face has ``corners``, moved ``shift`` mm sideways."""
+        cfg = self.config
+        clock = time.perf_counter
+        timing: dict[str, float] = {}
+        h_img, w_img = image.shape[:2]
+        corners = shift_face_corners(corners, face, shift)
+        H = face_homography(corners, face, image_size=(w_img, h_img))
         rect = rectify_face(image, H, face)
         gray = cv2.cvtColor(rect, cv2.COLOR_BGR2GRAY)
         cells = self.cells_for(face)
@@ -379,7 +430,7 @@ class BlockPipeline:
                 evidence,
                 has,
             )
-        return FrameResult(decision.occupancy, blocks, timing_ms, dbg)
+        return FrameResult(decision.occupancy, blocks, timing_ms, dbg, face_shift_mm=shift)
 
     @staticmethod
     def _rects_px(face: FaceFrame, rects_mm: np.ndarray) -> np.ndarray:

@@ -340,3 +340,38 @@ def test_an_incomplete_top_of_a_tall_tower_is_read_from_both_sides():
         assert p.occupancy == p.truth_occupancy, p.wrong_cells
     finally:
         robot.close()
+
+
+def test_a_tower_that_slid_6_mm_on_its_bottom_level_is_read_right_by_registering_the_face():
+    """Play slides the tower on level 0 (about 0.1 mm an attempt; 6 mm by attempt 60).
+
+    Measured on this 12-level tower moved (-6, -5) mm in the tower frame above level 0: the
+    nominal corners read 6 cells wrong (side blocks of the moved levels as holes); registered,
+    the front view found its face -8.4 mm off (the depth shift shows sideways too) and level 0
+    at +0.2 mm, and every cell was read right."""
+    robot = Robot.build(TowerSpec(levels=12), seed=1, visual=True, settle_s=0.2)
+    try:
+        for name in ("L2S1", "L5S0", "L7S1", "L8S2"):
+            robot.world.remove_block(name)
+        c = robot.world.client
+        for name in robot.world.present:
+            if parse_block_name(name)[0] >= 1:
+                body = robot.world.block_ids[name]
+                pos, orn = c.getBasePositionAndOrientation(body)
+                c.resetBasePositionAndOrientation(
+                    body, [pos[0] - 0.006, pos[1] - 0.005, pos[2]], orn
+                )
+        from jenga_vision.pipeline import PipelineConfig
+
+        rng = np.random.default_rng(0)
+        nominal = PerceptionConfig(pipeline=PipelineConfig(), return_to_start=True)
+        unregistered = perceive(robot, config=nominal, rng=rng)
+        registered = perceive(robot, rng=rng)
+        assert len(unregistered.wrong_cells) >= 2
+        assert registered.wrong_cells == []
+        front = registered.frames[0].result
+        assert front.face_shift_mm < -5.0
+        # Level 0 did not move, and was read at its own shift.
+        assert front.level_shifts_mm is not None and abs(front.level_shifts_mm[0]) < 1.0
+    finally:
+        robot.close()

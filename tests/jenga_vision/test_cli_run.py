@@ -50,6 +50,27 @@ def test_run_json_summary(capsys):
     assert summary["processed"] == 4 and summary["metrics"]["occupancy_accuracy"] > 0.9
 
 
+def test_register_reads_faces_whose_corners_are_5_mm_off(sample_copy, capsys):
+    folder, manifest = sample_copy
+    from jenga_vision.homography import face_frame_for
+    from jenga_vision.registration import shift_face_corners
+
+    for f in manifest["frames"]:
+        moved = shift_face_corners(np.array(f["face_corners_px"]), face_frame_for(f), 5.0)
+        f["face_corners_px"] = moved.tolist()
+    _write(folder, manifest)
+    assert main(["run", str(folder), "--json", "--quiet"]) == 0
+    off = json.loads(capsys.readouterr().out)["metrics"]
+    assert main(["run", str(folder), "--json", "--quiet", "--register-mm", "8"]) == 0
+    registered = json.loads(capsys.readouterr().out)["metrics"]
+    # Measured: recall 0.77 and occupancy 0.78 as given, 1.0 and 1.0 registered.
+    assert off["occupancy_accuracy"] < 0.9 and off["block_recall"] < 0.9
+    assert registered["occupancy_accuracy"] == 1.0 and registered["block_recall"] == 1.0
+    assert registered["center_error_mm_median"] < 0.5
+    assert main(["run", str(folder), "--register-mm", "30"]) == 2
+    assert "search_mm must be in [0, 20]" in capsys.readouterr().err
+
+
 def test_bad_frames_get_errors_and_the_rest_is_processed(sample_copy, capsys, tmp_path):
     folder, manifest = sample_copy
     frames = manifest["frames"]

@@ -1,0 +1,90 @@
+"""Face registration against known shifts of the face corners, on the committed sample frames."""
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from jenga_vision.errors import JengaError
+from jenga_vision.homography import face_frame_for
+from jenga_vision.pipeline import BlockPipeline, PipelineConfig
+from jenga_vision.registration import RegisterConfig, face_shift_mm, shift_face_corners
+
+SAMPLE = Path(__file__).resolve().parents[2] / "datasets" / "sample-front"
+
+
+@pytest.fixture(scope="module")
+def frames():
+    manifest = json.loads((SAMPLE / "manifest.json").read_text())
+    out = []
+    for f in manifest["frames"][:3]:
+        image = cv2.imread(str(SAMPLE / f["image"]), cv2.IMREAD_COLOR)
+        out.append((image, f, face_frame_for(f)))
+    return out
+
+
+def _true_offset_mm(f: dict) -> float:
+    """The median sideways offset of the visible block ends from their nominal slots (truth)."""
+    w = f["face_size_mm"][0]
+    return float(
+        np.median(
+            [
+                b["center_face_mm"][0] - (b["slot"] + 0.5) * w / 3.0
+                for b in f["truth"]["blocks"]
+                if b["level"] % 2 == 0 and b["visible_fraction"] > 0.9 and abs(b["recess_mm"]) < 1
+            ]
+        )
+    )
+
+
+def test_the_shift_of_a_rendered_face_is_its_blocks_offset(frames):
+    # The dispersed blocks stand -0.17 to +0.19 mm off their slots on these frames.
+    for image, f, face in frames:
+        shift = face_shift_mm(image, np.array(f["face_corners_px"]), face, search_mm=12.0)
+        assert shift == pytest.approx(_true_offset_mm(f), abs=0.6), f["image"]
+
+
+@pytest.mark.parametrize("offset_mm", [-9.0, -5.0, -2.0, 3.0, 7.0])
+def test_corners_moved_along_the_face_are_found_back(frames, offset_mm):
+    for image, f, face in frames:
+        given = np.array(f["face_corners_px"])
+        base = face_shift_mm(image, given, face, search_mm=12.0)
+        moved = face_shift_mm(
+            image, shift_face_corners(given, face, offset_mm), face, search_mm=12.0
+        )
+        # The tower stands -offset from the moved corners.
+        assert moved - base == pytest.approx(-offset_mm, abs=0.3), f["image"]
+
+
+def test_off_turns_it_off_and_bad_settings_are_refused(frames):
+    image, f, face = frames[0]
+    corners = shift_face_corners(np.array(f["face_corners_px"]), face, 5.0)
+    assert face_shift_mm(image, corners, face, search_mm=0.0) == 0.0
+    with pytest.raises(JengaError, match="search_mm"):
+        RegisterConfig(search_mm=-1.0)
+    with pytest.raises(JengaError, match="band"):
+        RegisterConfig(search_mm=5.0, band=0.0)
+
+
+def test_the_pipeline_reads_a_face_its_corners_miss_by_6_mm_only_when_it_registers(frames):
+    image, f, face = frames[0]
+    truth = f["truth"]["occupancy"]
+    moved = {**f, "face_corners_px": shift_face_corners(np.array(f["face_corners_px"]), face, 6.0)}
+
+    def wrong(config: PipelineConfig) -> tuple[int, float]:
+        result = BlockPipeline(config).process(image, moved)
+        cells = [
+            (lv, s)
+            for lv, row in enumerate(result.occupancy)
+            for s, v in enumerate(row)
+            if v is not None and v != truth[lv][s]
+        ]
+        return len(cells), result.face_shift_mm
+
+    registered, shift = wrong(PipelineConfig(register=RegisterConfig(search_mm=12.0)))
+    unregistered, none = wrong(PipelineConfig())
+    assert shift == pytest.approx(-6.0 + _true_offset_mm(f), abs=0.6) and none == 0.0
+    assert registered == 0
+    assert unregistered >= 3
