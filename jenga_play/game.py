@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -54,6 +54,9 @@ from render.turntable import rotate_z
 __all__ = ["Game", "GameConfig", "TrialResult", "play"]
 
 _PROFILE_POINTS = 80
+# An aborted pull that moved its block this far has left it out of its slot: the camera may
+# read it as a hole from then on (Wang et al.'s blocks pre-pulled 5 mm already read wrong).
+_LEFT_OUT_M = 0.003
 
 
 @dataclass(frozen=True)
@@ -242,6 +245,27 @@ def _holes_stay(occ: list[list[int]], memory: list[list[int]]) -> list[list[int]
     return out
 
 
+def _left_out_stay(
+    occ: list[list[int]], memory: list[list[int]], left_out: Iterable[str]
+) -> list[list[int]]:
+    """``occ`` with the blocks the robot itself left partly pulled out kept where memory has them.
+
+    An aborted pull can leave its block far out of its slot (measured in ``combined`` games: a
+    force abort 27 mm out, a motion abort 55 mm out). The camera then sees the block's end away
+    from the face, or the slot's mouth empty behind it, and reads a hole, view after view; the
+    vote made it a hole for good, and the robot never touched the block or its level's pattern
+    again. The robot knows better: its hand let the block go there. It does not pull such a
+    block again (see :meth:`Game.robot_turn`); should an opponent take it, the belief keeps a
+    block that is not there.
+    """
+    out = [list(r) for r in occ]
+    for name in left_out:
+        lv, sl = parse_block_name(name)
+        if lv < len(out) and lv < len(memory) and memory[lv][sl]:
+            out[lv][sl] = 1
+    return out
+
+
 def _standing(occ: list[list[int]], memory: list[list[int]]) -> tuple[list[list[int]], int]:
     """``occ`` with every level that could not carry the levels above it taken from memory.
 
@@ -342,6 +366,9 @@ class Game:
         # Blocks the jaws could not reach (a level-mate sticks out), with how many attempts
         # their level had seen then: not offered again until one of its blocks is moved.
         self._blocked: dict[str, int] = {}
+        # Blocks an aborted pull left partly out of their slots (m): still there, whatever a
+        # look makes of them (see _left_out_stay).
+        self._left_out: dict[str, float] = {}
         self._level_attempts: dict[int, int] = {}
         self._look_rng = np.random.default_rng([seed, 11])
         self._perception_config = None
@@ -416,6 +443,7 @@ class Game:
                 again = _holes_stay([list(map(int, r)) for r in second.occupancy], self.expected)
                 occ = _majority(occ, again, self.expected)
         if self.expected is not None:
+            occ = _left_out_stay(occ, self.expected, self._left_out)
             occ, restored = _standing(occ, self.expected)
             self.result.perception_restored_levels += restored
         self.result.perception_cell_errors += _cell_errors(occ, truth)
@@ -559,6 +587,9 @@ class Game:
                 drag = TruthDragWatch(w, choice.name, choice.max_drag_mm, config=cfg.drag_watch)
             should_abort = AnyWatch(watch, drag)
 
+        # Where the block was, in the tower frame (the table turns during a skill): the hand
+        # knows where it let the block go (see _left_out_stay).
+        start_pos = robot.block_pose_tower(choice.name)[0] if choice.name in w.present else None
         try:
             result = skills.extract(
                 robot,
@@ -611,6 +642,11 @@ class Game:
         else:
             outcome = "failed"
         reason = seen[0].reason if outcome == "aborted_motion" else result.reason
+        left_out_m = 0.0
+        if start_pos is not None and choice.name in w.present:
+            left_out_m = float(np.linalg.norm(robot.block_pose_tower(choice.name)[0] - start_pos))
+        if outcome.startswith("aborted") and left_out_m >= _LEFT_OUT_M:
+            self._left_out[choice.name] = left_out_m
         if choice.name in w.present:
             w.reference[choice.name] = w.block_pose(choice.name)
         collapsed, why, own_fell = self._judge(result.collapsed, own=choice.name)
@@ -634,6 +670,7 @@ class Game:
             drag_mm=dragged,
             others_max_displacement_mm=round(result.others_max_displacement_m * 1000, 4),
             others_moved_most=_moved_most(result.others_displacement_m),
+            left_out_mm=round(left_out_m * 1000, 1) if outcome.startswith("aborted") else None,
             placed=bool(placed and placed[0]),
             place=None if placed is None else placed[3],
             collapsed=collapsed,
@@ -754,7 +791,10 @@ class Game:
             stop = self._out_of_budget(reserve_s=self._longest_s["attempt"])
             if stop:
                 return stop
-            skip = tried | rejected
+            # A block the robot left partly out is not pulled again: its stuck part drags its
+            # level-mates (measured: seed 0's L9S2, left 27 mm out by a force abort, retried,
+            # pulled its centre 5 mm and felled the tower).
+            skip = tried | rejected | self._left_out.keys()
             choices = [
                 c
                 for c in self.strategy.choices(view, self.rng)
@@ -783,6 +823,7 @@ class Game:
 
     def _own_move(self, name: str) -> None:
         """Update what the robot believes by what it did itself."""
+        self._left_out.pop(name, None)
         for grid in (self.occupancy, self.expected):
             if grid is None:
                 continue

@@ -15,6 +15,7 @@ from jenga_play.game import (
     Game,
     GameConfig,
     _holes_stay,
+    _left_out_stay,
     _standing,
     build_robot,
     fallen_blocks,
@@ -229,6 +230,60 @@ def test_holes_below_the_top_stay_holes_whatever_a_look_says():
     # a block in a hole below the top.
     assert _holes_stay(look, memory) == [[1, 0, 1], [0, 1, 1], [1, 0, 1], [1, 1, 0]]
     assert _holes_stay(look, [[0, 0, 0]] * 4) == look  # no top known: nothing is kept
+
+
+def test_a_block_the_robot_left_pulled_out_stays_a_block_whatever_a_look_says():
+    memory = [[1, 1, 1], [1, 1, 1], [1, 0, 1]]
+    look = [[1, 1, 1], [0, 1, 0], [1, 0, 1]]
+    # L1S0 was left 27 mm out by an aborted pull; L1S2 the look saw gone (an opponent's move);
+    # a hole in memory stays the look's business.
+    assert _left_out_stay(look, memory, ["L1S0", "L2S1"]) == [[1, 1, 1], [1, 1, 0], [1, 0, 1]]
+
+
+def test_an_aborted_pull_that_leaves_its_block_out_is_remembered(monkeypatch):
+    """The hand lets a block go 27 mm out of its slot: the robot keeps it as a block, records
+    how far out it is, does not pull it again, and forgets it once the block is gone."""
+    from jenga_play import skills as game_skills
+
+    config = GameConfig(levels=6, perception="truth", max_turns=1)
+    robot = build_robot(config, 1)
+
+    def pull_and_stop(robot, name, **kwargs):
+        result = real_extract(robot, name, max_force_N=1e-6)
+        # ... and the hand had drawn the block 27 mm along its axis before it let go.
+        w = robot.world
+        pos, orn = w.block_pose(name)
+        axis = np.asarray(w.client.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 0]
+        w.remove_block(name)
+        w.restore_block(name, (np.asarray(pos) + 0.027 * axis, orn))
+        return result
+
+    real_extract = game_skills.extract
+    monkeypatch.setattr(game_skills, "extract", pull_and_stop)
+    records = []
+    try:
+        game = Game(robot, _Scripted([]), config, seed=1, on_attempt=records.append)
+        game.perceive()
+        view = View(
+            tuple(tuple(r) for r in game.occupancy),
+            spec=robot.world.spec,
+            mu=robot.world.physics.mu,
+            lowest_level=config.lowest_level,
+        )
+        outcome, _ = game._attempt(Choice("L2S0", max_force_N=1e-6), view)
+        assert outcome == "aborted_force"
+        assert game._left_out["L2S0"] == pytest.approx(0.027, abs=0.002)
+        assert records[-1]["left_out_mm"] == pytest.approx(27.0, abs=2.0)
+        # It is not pulled again: a turn offered it and the next block goes to L3S0 only.
+        game.strategy = _Scripted(
+            [Choice("L2S0", max_force_N=1e-6), Choice("L3S0", max_force_N=1e-6)]
+        )
+        game.robot_turn()
+        assert [r["block"] for r in records] == ["L2S0", "L3S0"]
+        game._own_move("L2S0")
+        assert "L2S0" not in game._left_out
+    finally:
+        robot.close()
 
 
 def test_a_belief_in_which_the_standing_tower_could_not_stand_keeps_the_memorys_level():
