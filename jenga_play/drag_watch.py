@@ -33,9 +33,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
 
 from jenga_play.pull_watch import PullWatchConfig, _TopWatch, render_top
+from jenga_play.skills import block_axis_3d
 from jenga_vision.errors import JengaError
 from jenga_vision.motion import MotionConfig, MotionMonitor, MotionResult, TowerRegion
 from jenga_vision.tower import parse_block_name
@@ -350,13 +350,8 @@ class TruthDragWatch(_TopWatch):
     def _ends(self, name: str) -> np.ndarray:
         """The centres of a block's two end faces (world, (2, 3))."""
         pos, orn = self.world.block_pose(name)
-        axis = _block_axis_3d(orn) * self.world.spec.block_length_m / 2.0
+        axis = block_axis_3d(orn) * self.world.spec.block_length_m / 2.0
         return np.array([pos - axis, pos + axis])
 
     def _what_moved(self, movement_mm: float) -> str:
         return f"a block of {self.worst} moved {movement_mm:.2f} mm along the pull"
-
-
-def _block_axis_3d(orn) -> np.ndarray:
-    """A block's long axis (its body x) in the world."""
-    return np.asarray(pybullet.getMatrixFromQuaternion(list(orn))).reshape(3, 3)[:, 0]

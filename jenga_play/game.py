@@ -941,7 +941,7 @@ def prepull_blocks(
     for level in range(levels):
         name = f"L{level}S{int(rng.choice([0, 2]))}"
         pos, orn = w.block_pose(name)
-        axis = np.asarray(w.client.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 0]
+        axis = skills.block_axis_3d(orn)
         out = rot @ (np.array([0.0, -1.0, 0.0]) if level % 2 == 0 else np.array([-1.0, 0.0, 0.0]))
         # The skill's block leaves moving along -end * its axis.
         end = -1 if float(axis @ out) > 0 else 1

@@ -70,6 +70,7 @@ __all__ = [
     "SkillConfig",
     "SkillError",
     "SkillResult",
+    "block_axis_3d",
     "check_place_reach",
     "choose_exit_end",
     "extract",
@@ -990,18 +991,21 @@ def _vertical_load_N(world: JengaWorld, body: int, arm_body: int) -> float:
     return total
 
 
+def block_axis_3d(orn) -> np.ndarray:
+    """A block's long axis (its body x) in the frame of ``orn``, with its slope; unit."""
+    return np.asarray(pybullet.getMatrixFromQuaternion(list(orn))).reshape(3, 3)[:, 0]
+
+
 def _block_axis(orn) -> np.ndarray:
     """A block's long axis (its body x), horizontal unit vector."""
-    rot = np.asarray(pybullet.getMatrixFromQuaternion(list(orn))).reshape(3, 3)
-    axis = rot[:, 0].copy()
+    axis = block_axis_3d(orn).copy()
     axis[2] = 0.0
     return axis / np.linalg.norm(axis)
 
 
 def _axis_3d(orn, toward: np.ndarray) -> np.ndarray:
     """A block's long axis in 3D (with its slope), the way that points along ``toward``."""
-    rot = np.asarray(pybullet.getMatrixFromQuaternion(list(orn))).reshape(3, 3)
-    axis = rot[:, 0]
+    axis = block_axis_3d(orn)
     return axis if axis @ toward > 0 else -axis
 
 

@@ -105,10 +105,14 @@ class FaceFrame:
         out[..., 1] = self.height_mm + m - xy[..., 1] * s
         return out
 
+    def corners_mm(self) -> np.ndarray:
+        """The face's corners (BL, BR, TR, TL) in face mm, shape (4, 2)."""
+        w, h = self.width_mm, self.height_mm
+        return np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h]])
+
     def corners_px(self) -> np.ndarray:
         """The face's corners (BL, BR, TR, TL) in rectified pixels, shape (4, 2)."""
-        w, h = self.width_mm, self.height_mm
-        return self.mm_to_px(np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h]]))
+        return self.mm_to_px(self.corners_mm())
 
 
 def face_frame_for(

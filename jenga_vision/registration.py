@@ -169,6 +169,18 @@ def face_level_shifts_mm(
     and the shifts differ by ``min_step_mm``; otherwise every level gets
     :func:`face_shift_mm`'s shift. (Splits higher up were spurious: an incomplete top level,
     whose boundaries are not the full level's, preferred a shift of its own.)
+
+    Parameters
+    ----------
+    image, corners_px, face, search_mm, mm_per_px, band
+        As for :func:`face_shift_mm`.
+    min_step_mm, min_preference : float
+        How different the two pieces' shifts must be, and how clearly each must prefer its own.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(face.levels,)``: each face level's shift in mm.
     """
     if search_mm <= 0:
         return np.zeros(face.levels)
@@ -201,7 +213,4 @@ def shift_face_corners(corners_px: np.ndarray, face: FaceFrame, shift_mm: float)
     if shift_mm == 0.0:
         return pts.copy()
     H = face_homography(pts, face)
-    uv = np.array(
-        [[0.0, 0.0], [face.width_mm, 0.0], [face.width_mm, face.height_mm], [0.0, face.height_mm]]
-    )
-    return face_to_image(H, face, uv + np.array([shift_mm, 0.0]))
+    return face_to_image(H, face, face.corners_mm() + np.array([shift_mm, 0.0]))

@@ -253,7 +253,7 @@ def test_an_aborted_pull_that_leaves_its_block_out_is_remembered(monkeypatch):
         # ... and the hand had drawn the block 27 mm along its axis before it let go.
         w = robot.world
         pos, orn = w.block_pose(name)
-        axis = np.asarray(w.client.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 0]
+        axis = game_skills.block_axis_3d(orn)
         w.remove_block(name)
         w.restore_block(name, (np.asarray(pos) + 0.027 * axis, orn))
         return result
