@@ -41,7 +41,9 @@ level with every attempt (about 0.1 mm, so 6 mm after 60 attempts of an 18-level
 at 4-6 mm off the nominal corners the camera read side blocks of the bottom levels as holes (5
 to 10 such cells by the end of every ``combined`` game of seeds 0-3, which the game then
 believed for good). So the pipeline registers each view's face sideways from the image
-(:mod:`jenga_vision.registration`, up to 12 mm) before it reads the cells.
+(:mod:`jenga_vision.registration`, up to 12 mm, the bottom levels at a shift of their own
+where they slid apart) before it reads the cells. It looks for no lean: a lean line took up
+part of a 2 mm slide on level 0 in a side view, and then the split was not found.
 
 Merging views
 -------------
@@ -158,7 +160,7 @@ class PerceptionConfig:
         where it lies on the camera's far side (see the module notes).
     pipeline : PipelineConfig
         The block pipeline's settings (its tower becomes the world's). By default it registers
-        the face sideways within 12 mm (see the module notes).
+        the face sideways within 12 mm and looks for a slide (see the module notes).
     """
 
     width_px: int = 640
@@ -176,7 +178,9 @@ class PerceptionConfig:
     odd_face: str = "below"
     read_top_from_both_sides: bool = True
     pipeline: PipelineConfig = field(
-        default_factory=lambda: PipelineConfig(register=RegisterConfig(search_mm=12.0))
+        default_factory=lambda: PipelineConfig(
+            register=RegisterConfig(search_mm=12.0, max_lean_mm=0.0, split=True)
+        )
     )
 
     def __post_init__(self) -> None:

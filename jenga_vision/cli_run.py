@@ -77,10 +77,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument(
         "--register-mm",
         type=float,
-        default=0.0,
+        default=RegisterConfig().search_mm,
         metavar="MM",
-        help="find each face up to MM mm sideways of its corners (a tower that slid, or "
-        "corners clicked roughly); default 0: the corners as given",
+        help="find each face up to MM mm sideways of its corners, leaning up to "
+        f"{RegisterConfig().max_lean_mm:g} mm (a tower that leans or slid, corners clicked "
+        f"roughly); default {RegisterConfig().search_mm:g}; 0: the corners as given",
     )
     r.add_argument("--json", action="store_true", help="print the summary and metrics as JSON")
     r.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -52,8 +52,7 @@ from jenga_vision.layout import FaceCells, face_cells
 from jenga_vision.pose import PoseConfig, PoseEstimator
 from jenga_vision.registration import (
     RegisterConfig,
-    face_level_shifts_mm,
-    face_shift_mm,
+    register_face,
     shift_face_corners,
 )
 from jenga_vision.snakes import SnakeConfig, SnakeRefiner, rectangle_snakes
@@ -170,9 +169,11 @@ class FrameResult:
     blocks: list
     timing_ms: dict
     debug: FrameDebug | None = None
-    # How far registration moved the face from its given corners (mm, to the right), and
-    # each level's shift where the levels below a slide were read at their own.
+    # How far registration moved the face from its given corners (mm, to the right, at the
+    # face's middle height), its lean (the top's shift less the bottom's), and each level's
+    # shift (the levels below a slide were read at their own).
     face_shift_mm: float = 0.0
+    face_lean_mm: float = 0.0
     level_shifts_mm: tuple[float, ...] | None = None
 
     def to_dict(self, image: str) -> dict:
@@ -208,10 +209,12 @@ class BlockPipeline:
         self.tracker = BlockTracker(config.tracking)
         self._cells_key: FaceFrame | None = None
         self._cells: FaceCells | None = None
+        self._sequence_line: tuple[float, float] | None = None
 
     def reset(self) -> None:
         """Forget all tracks (a new sequence starts)."""
         self.tracker.reset()
+        self._sequence_line = None
 
     def cells_for(self, face: FaceFrame) -> FaceCells:
         """The cells of ``face`` (cached while the geometry stays the same)."""
@@ -260,27 +263,33 @@ class BlockPipeline:
         face = self.rectifier.face_frame(frame, cfg.tower)
         corners = self.rectifier.corners(corners)
         if cfg.register.search_mm <= 0:
-            return self._read(image, frame, face, corners, 0.0, track, debug, t_start)
+            return self._read(image, frame, face, corners, (0.0, 0.0), track, debug, t_start)
         reg = cfg.register
         options = {"search_mm": reg.search_mm, "mm_per_px": reg.mm_per_px, "band": reg.band}
+        options["max_lean_mm"] = reg.max_lean_mm
         if track:
-            # One shift: a sequence's tracks live on one face.
-            shift = face_shift_mm(image, corners, face, **options)
-            return self._read(image, frame, face, corners, shift, track, debug, t_start)
-        shifts = face_level_shifts_mm(image, corners, face, **options)
-        upper = self._read(image, frame, face, corners, float(shifts[-1]), False, debug, t_start)
-        if shifts[0] == shifts[-1]:
+            # A sequence's tracks live on one face, registered on its first frame: later ones
+            # may hold an occluder, whose edges the boundaries' gradient would follow.
+            if self._sequence_line is None:
+                found = register_face(image, corners, face, split=False, **options)
+                self._sequence_line = found.line_mm
+            line = self._sequence_line
+            return self._read(image, frame, face, corners, line, track, debug, t_start)
+        found = register_face(image, corners, face, split=reg.split, **options)
+        upper = self._read(image, frame, face, corners, found.line_mm, False, debug, t_start)
+        upper.level_shifts_mm = tuple(float(v) for v in found.level_shifts_mm(face.levels))
+        if not found.split:
             return upper
         # The tower slid: the levels below the slide are read at their own shift.
-        split = int(np.argmax(shifts == shifts[-1]))
-        lower = self._read(image, frame, face, corners, float(shifts[0]), False, False, clock())
+        low = (found.lower_mm, found.lower_mm)
+        lower = self._read(image, frame, face, corners, low, False, False, clock())
+        split = found.split
         upper.occupancy[:split] = lower.occupancy[:split]
         upper.blocks = [b for b in lower.blocks if b.level < split] + [
             b for b in upper.blocks if b.level >= split
         ]
         for key, ms in lower.timing_ms.items():
             upper.timing_ms[key] = upper.timing_ms.get(key, 0.0) + ms
-        upper.level_shifts_mm = tuple(float(v) for v in shifts)
         return upper
 
     def _read(
@@ -289,12 +298,16 @@ class BlockPipeline:
         frame: dict,
         face: FaceFrame,
         corners: np.ndarray,
-        shift: float,
+        shift: tuple[float, float],
         track: bool,
         debug: bool,
         t_start: float,
     ) -> FrameResult:
-        """Stages 1-6 on a frame whose face has ``corners``, moved ``shift`` mm sideways."""
+        """Stages 1-6 on a frame whose face has ``corners``, moved sideways by ``shift``.
+
+        ``shift`` is the move of the face's bottom edge and of its top edge (mm); the centres
+        reported are in the face of the given corners all the same.
+        """
         cfg = self.config
         clock = time.perf_counter
         timing: dict[str, float] = {}
@@ -392,6 +405,7 @@ class BlockPipeline:
             suspended,
             tracking,
             occluded_recessed,
+            shift,
         )
         report_s = clock() - t_report
         if track:
@@ -430,7 +444,14 @@ class BlockPipeline:
                 evidence,
                 has,
             )
-        return FrameResult(decision.occupancy, blocks, timing_ms, dbg, face_shift_mm=shift)
+        return FrameResult(
+            decision.occupancy,
+            blocks,
+            timing_ms,
+            dbg,
+            face_shift_mm=0.5 * (shift[0] + shift[1]),
+            face_lean_mm=shift[1] - shift[0],
+        )
 
     @staticmethod
     def _rects_px(face: FaceFrame, rects_mm: np.ndarray) -> np.ndarray:
@@ -453,15 +474,24 @@ class BlockPipeline:
         suspended: np.ndarray,
         tracking: bool,
         occluded_recessed: np.ndarray,
+        shift: tuple[float, float],
     ) -> list[BlockResult]:
         out: list[BlockResult] = []
+
+        def given(uv: np.ndarray) -> np.ndarray:
+            # Face mm of the registered face back to the face of the given corners.
+            uv = np.array(uv, dtype=np.float64)
+            uv[..., 0] += shift[0] + (shift[1] - shift[0]) * uv[..., 1] / face.height_mm
+            return uv
+
         r = fit.rect_px
         quad = np.stack([r[:, [0, 3]], r[:, [2, 3]], r[:, [2, 1]], r[:, [0, 1]]], axis=1)
         corners_img = face_to_image(H, face, face.px_to_mm(quad)) if len(quad) else quad
         score = _sigmoid(-np.nan_to_num(odds, nan=0.0))
         for j, i in enumerate(on_face):
             lv, sl = int(cells.level[i]), int(cells.slot[i])
-            centre = (float(fit.center_mm[j, 0]), float(fit.center_mm[j, 1]))
+            u, v = given(fit.center_mm[j])
+            centre = (float(u), float(v))
             corners = tuple((float(x), float(y)) for x, y in corners_img[j])
             sc = float(score[i])
             if tracking:
@@ -487,7 +517,7 @@ class BlockPipeline:
                 axis=1,
             )
             img_pts = project_face_points(G, K, pts)
-            centres = cells.center_mm[rec]
+            centres = given(cells.center_mm[rec])
             for j, i in enumerate(rec):
                 lv, sl = int(cells.level[i]), int(cells.slot[i])
                 front = cells.index(lv, 0)

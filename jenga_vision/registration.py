@@ -14,8 +14,12 @@ block's long side at its two ends. It rectifies a strip wider than the face by t
 sums the horizontal gradient along each level's middle rows, and finds the sideways shift of the
 face at which the expected boundaries collect the most gradient. The shift is searched within
 ``search_mm`` (less than a third of the width, so the ends' period cannot alias) and refined to
-a fraction of a pixel. It is one shift for the whole face: what moves in a tower is everything
-above the level that slid, and a per-level fit on a level with holes has too little to go on.
+a fraction of a pixel. A tower leans, too (a rendered one settles with its top up to 3.3 mm
+aside of its bottom): :func:`register_face` finds the levels' shifts as a line up the face,
+within ``max_lean_mm`` of lean, and moves the face's bottom and top edges each by its own
+(:func:`shift_face_corners` with a pair). A line, not a shift per level: a level with holes
+has too little to go on alone, and what moves in a tower moves together. It can also split
+off the bottom levels where they slid apart (in play, everything above level 0 slides).
 """
 
 from __future__ import annotations
@@ -29,7 +33,14 @@ import numpy as np
 from jenga_vision.errors import JengaError
 from jenga_vision.homography import FaceFrame, face_homography, face_to_image, rectify_face
 
-__all__ = ["RegisterConfig", "face_level_shifts_mm", "face_shift_mm", "shift_face_corners"]
+__all__ = [
+    "FaceRegistration",
+    "RegisterConfig",
+    "face_level_shifts_mm",
+    "face_shift_mm",
+    "register_face",
+    "shift_face_corners",
+]
 
 
 @dataclass(frozen=True)
@@ -45,11 +56,20 @@ class RegisterConfig:
         Scale of the strip the boundaries are read on.
     band : float
         Share of each level's height read (its middle; the joints between levels are left out).
+    max_lean_mm : float
+        The largest lean looked for (the top's shift less the bottom's, mm); 0: one shift.
+    split : bool
+        Look for a slide: levels at the bottom that stand at a shift of their own. Off by
+        default: on still towers it found slides that were not there (the rendered
+        development sets: 23 cells wrong with it, 14 without), while the robot's towers do
+        slide on their bottom level, and its perception turns it on.
     """
 
-    search_mm: float = 0.0
+    search_mm: float = 8.0
     mm_per_px: float = 0.5
     band: float = 0.6
+    max_lean_mm: float = 6.0
+    split: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.search_mm) and 0.0 <= self.search_mm <= 20.0):
@@ -58,6 +78,8 @@ class RegisterConfig:
             raise JengaError(f"mm_per_px must be in [0.1, 2], got {self.mm_per_px!r}")
         if not (math.isfinite(self.band) and 0.1 <= self.band <= 1.0):
             raise JengaError(f"band must be in [0.1, 1], got {self.band!r}")
+        if not (math.isfinite(self.max_lean_mm) and 0.0 <= self.max_lean_mm <= 20.0):
+            raise JengaError(f"max_lean_mm must be in [0, 20], got {self.max_lean_mm!r}")
 
 
 def _level_scores(
@@ -149,7 +171,88 @@ def face_shift_mm(
     return _peak_mm(shifts, scores.sum(axis=0), mm_per_px)
 
 
-def face_level_shifts_mm(
+def _line_totals(
+    shifts_mm: np.ndarray,
+    scores: np.ndarray,
+    v: np.ndarray,
+    bottoms_mm: np.ndarray,
+    leans_mm: np.ndarray,
+    limit_mm: float,
+) -> np.ndarray:
+    """Summed score of levels along the shift lines ``bottom + lean * v``, (leans, bottoms).
+
+    ``scores`` (levels, shifts) is sampled between its shifts linearly; a line that takes any
+    level beyond ``limit_mm`` gets -inf.
+    """
+    step = shifts_mm[1] - shifts_mm[0] if len(shifts_mm) > 1 else 1.0
+    s = bottoms_mm[None, :, None] + leans_mm[:, None, None] * v[None, None, :]
+    x = (s - shifts_mm[0]) / step
+    i = np.clip(np.floor(x).astype(np.int64), 0, scores.shape[1] - 2)
+    f = np.clip(x - i, 0.0, 1.0)
+    rows = np.arange(scores.shape[0])[None, None, :]
+    vals = (1.0 - f) * scores[rows, i] + f * scores[rows, i + 1]
+    total = vals.sum(axis=2)
+    bad = np.any(np.abs(s) > limit_mm + 1e-9, axis=2)
+    return np.where(bad, -np.inf, total)
+
+
+def _best_line(
+    shifts_mm: np.ndarray,
+    scores: np.ndarray,
+    v: np.ndarray,
+    limit_mm: float,
+    max_lean_mm: float,
+    step_mm: float,
+) -> tuple[float, float, float]:
+    """``(bottom_mm, lean_mm, total)`` of the best shift line through the levels' scores.
+
+    A grid of ``step_mm``, then a second one a quarter as fine around its best.
+    """
+    bottoms = np.arange(-limit_mm, limit_mm + 1e-9, step_mm)
+    leans = np.arange(-max_lean_mm, max_lean_mm + 1e-9, step_mm) if max_lean_mm > 0 else [0.0]
+    leans = np.asarray(leans, dtype=np.float64)
+    total = _line_totals(shifts_mm, scores, v, bottoms, leans, limit_mm)
+    t, a = np.unravel_index(int(np.argmax(total)), total.shape)
+    fine = np.arange(-1.0, 1.0 + 1e-9, 0.25) * step_mm
+    b2 = bottoms[a] + fine
+    l2 = leans[t] + fine if max_lean_mm > 0 else leans
+    l2 = l2[np.abs(l2) <= max_lean_mm + 1e-9]
+    total2 = _line_totals(shifts_mm, scores, v, b2, l2, limit_mm)
+    t2, a2 = np.unravel_index(int(np.argmax(total2)), total2.shape)
+    if total2[t2, a2] >= total[t, a]:
+        return float(b2[a2]), float(l2[t2]), float(total2[t2, a2])
+    return float(bottoms[a]), float(leans[t]), float(total[t, a])
+
+
+@dataclass(frozen=True)
+class FaceRegistration:
+    """Where a face stands against its corners: a line of shifts, below a slide a shift of its own.
+
+    Attributes
+    ----------
+    line_mm : tuple of float
+        The sideways shift (mm, to the right) of the face's bottom edge and of its top edge:
+        between them the shift goes linearly with height (a leaning tower).
+    split : int
+        The first level on the line; the levels below it (none if 0) slid apart and stand at
+        ``lower_mm``.
+    lower_mm : float
+        The shift of the levels below ``split``.
+    """
+
+    line_mm: tuple[float, float] = (0.0, 0.0)
+    split: int = 0
+    lower_mm: float = 0.0
+
+    def level_shifts_mm(self, levels: int) -> np.ndarray:
+        """Each of ``levels`` face levels' shift (mm) at its middle."""
+        v = (np.arange(levels) + 0.5) / levels
+        out = self.line_mm[0] + (self.line_mm[1] - self.line_mm[0]) * v
+        out[: self.split] = self.lower_mm
+        return out
+
+
+def register_face(
     image: np.ndarray,
     corners_px: np.ndarray,
     face: FaceFrame,
@@ -157,60 +260,100 @@ def face_level_shifts_mm(
     search_mm: float = 8.0,
     mm_per_px: float = 0.5,
     band: float = 0.6,
+    max_lean_mm: float = 0.0,
+    split: bool = True,
     min_step_mm: float = 2.0,
     min_preference: float = 1.2,
-) -> np.ndarray:
-    """Each face level's sideways shift (mm): one for the face, or one below a slide and one above.
+) -> FaceRegistration:
+    """Find the face's levels: a line of shifts up the face, or a slide below and a line above.
 
-    A tower slides as two pieces: the levels above the interface that slid and the ones below
-    (in play, everything above level 0: the bottom interface carries the whole tower). The face
-    is split at the level of its lower half where two shifts explain the boundaries best, if
-    each piece prefers its own shift to the other's by ``min_preference`` (summed gradient)
-    and the shifts differ by ``min_step_mm``; otherwise every level gets
-    :func:`face_shift_mm`'s shift. (Splits higher up were spurious: an incomplete top level,
-    whose boundaries are not the full level's, preferred a shift of its own.)
+    A tower leans: a rendered tower settles with its top up to 3.3 mm aside of its bottom, and
+    a real one stands no straighter. Its levels' shifts then lie on a line, found with its lean
+    (the top's shift less the bottom's) within ``max_lean_mm``; 0 gives every level one shift.
+    A tower also slides as two pieces: the levels above the interface that slid and the ones
+    below (in play, everything above level 0: the bottom interface carries the whole tower).
+    The face is split at the level of its lower half where a shift below and a line above
+    explain the boundaries best, if each piece prefers its own fit to the other's by
+    ``min_preference`` (summed gradient) and the two differ by ``min_step_mm`` at the split;
+    otherwise every level lies on one line. (Splits higher up were spurious: an incomplete top
+    level, whose boundaries are not the full level's, preferred a shift of its own.)
 
     Parameters
     ----------
     image, corners_px, face, search_mm, mm_per_px, band
         As for :func:`face_shift_mm`.
+    max_lean_mm : float
+        The largest lean looked for; every level's shift stays within ``search_mm``.
+    split : bool
+        Look for a slide (False: one line for the whole face).
     min_step_mm, min_preference : float
-        How different the two pieces' shifts must be, and how clearly each must prefer its own.
+        How different the two pieces' fits must be, and how clearly each must prefer its own.
 
     Returns
     -------
-    numpy.ndarray
-        ``(face.levels,)``: each face level's shift in mm.
+    FaceRegistration
     """
     if search_mm <= 0:
-        return np.zeros(face.levels)
+        return FaceRegistration()
     shifts, scores = _level_scores(
         image, corners_px, face, search_mm=search_mm, mm_per_px=mm_per_px, band=band
     )
-    out = np.full(face.levels, _peak_mm(shifts, scores.sum(axis=0), mm_per_px))
+    shifts_mm = shifts * mm_per_px
+    v = (np.arange(face.levels) + 0.5) / face.levels
+    if max_lean_mm > 0:
+        a, lean, _ = _best_line(shifts_mm, scores, v, search_mm, max_lean_mm, mm_per_px)
+        result = FaceRegistration((a, a + lean))
+    else:
+        one = _peak_mm(shifts, scores.sum(axis=0), mm_per_px)
+        result = FaceRegistration((one, one))
     below = np.cumsum(scores, axis=0)
     best = None
-    for split in range(1, face.levels // 2 + 1):
-        low, high = below[split - 1], below[-1] - below[split - 1]
-        i, j = int(np.argmax(low)), int(np.argmax(high))
-        if abs(shifts[i] - shifts[j]) * mm_per_px < min_step_mm:
+    for level in range(1, face.levels // 2 + 1 if split else 1):
+        low = below[level - 1]
+        i = int(np.argmax(low))
+        a, lean, high_total = _best_line(
+            shifts_mm, scores[level:], v[level:], search_mm, max_lean_mm, mm_per_px
+        )
+        if abs(shifts_mm[i] - (a + lean * v[level])) < min_step_mm:
             continue
-        if low[i] < min_preference * low[j] or high[j] < min_preference * high[i]:
+        # Each piece scored on the other's fit: the low levels on the line, the high ones at
+        # the low shift.
+        low_on_line = _line_totals(
+            shifts_mm, scores[:level], v[:level], np.array([a]), np.array([lean]), np.inf
+        )[0, 0]
+        high_at_low = below[-1][i] - low[i]
+        if low[i] < min_preference * low_on_line or high_total < min_preference * high_at_low:
             continue
-        total = low[i] + high[j]
+        total = low[i] + high_total
         if best is None or total > best[0]:
-            best = (total, split, low, high)
+            best = (total, level, low, (a, a + lean))
     if best is not None:
-        _, split, low, high = best
-        out[:split] = _peak_mm(shifts, low, mm_per_px)
-        out[split:] = _peak_mm(shifts, high, mm_per_px)
-    return out
+        _, level, low, line = best
+        result = FaceRegistration(line, level, _peak_mm(shifts, low, mm_per_px))
+    return result
 
 
-def shift_face_corners(corners_px: np.ndarray, face: FaceFrame, shift_mm: float) -> np.ndarray:
-    """The image corners of the face moved ``shift_mm`` along its width (on its plane)."""
+def face_level_shifts_mm(
+    image: np.ndarray, corners_px: np.ndarray, face: FaceFrame, **options
+) -> np.ndarray:
+    """Each face level's sideways shift (mm, at its middle), as :func:`register_face` finds it.
+
+    ``options`` are :func:`register_face`'s keywords.
+    """
+    return register_face(image, corners_px, face, **options).level_shifts_mm(face.levels)
+
+
+def shift_face_corners(
+    corners_px: np.ndarray, face: FaceFrame, shift_mm: float | tuple[float, float]
+) -> np.ndarray:
+    """The image corners of the face moved ``shift_mm`` along its width (on its plane).
+
+    ``shift_mm`` may be a pair: the bottom edge's shift and the top edge's (a leaning face).
+    """
     pts = np.asarray(corners_px, dtype=np.float64)
-    if shift_mm == 0.0:
+    bottom, top = (shift_mm, shift_mm) if np.isscalar(shift_mm) else shift_mm
+    if bottom == 0.0 and top == 0.0:
         return pts.copy()
     H = face_homography(pts, face)
-    return face_to_image(H, face, face.corners_mm() + np.array([shift_mm, 0.0]))
+    moved = face.corners_mm() + np.array([[bottom, 0.0], [bottom, 0.0], [top, 0.0], [top, 0.0]])
+    return face_to_image(H, face, moved)

@@ -362,9 +362,11 @@ def test_a_tower_that_slid_6_mm_on_its_bottom_level_is_read_right_by_registering
                     body, [pos[0] - 0.006, pos[1] - 0.005, pos[2]], orn
                 )
         from jenga_vision.pipeline import PipelineConfig
+        from jenga_vision.registration import RegisterConfig
 
         rng = np.random.default_rng(0)
-        nominal = PerceptionConfig(pipeline=PipelineConfig(), return_to_start=True)
+        off = PipelineConfig(register=RegisterConfig(search_mm=0.0))
+        nominal = PerceptionConfig(pipeline=off, return_to_start=True)
         unregistered = perceive(robot, config=nominal, rng=rng)
         registered = perceive(robot, rng=rng)
         assert len(unregistered.wrong_cells) >= 2

@@ -58,10 +58,13 @@ def test_register_reads_faces_whose_corners_are_5_mm_off(sample_copy, capsys):
     for f in manifest["frames"]:
         moved = shift_face_corners(np.array(f["face_corners_px"]), face_frame_for(f), 5.0)
         f["face_corners_px"] = moved.tolist()
+        # Centres are reported in the face of the corners given: the blocks stand 5 mm left.
+        for b in f["truth"]["blocks"]:
+            b["center_face_mm"][0] -= 5.0
     _write(folder, manifest)
-    assert main(["run", str(folder), "--json", "--quiet"]) == 0
+    assert main(["run", str(folder), "--json", "--quiet", "--register-mm", "0"]) == 0
     off = json.loads(capsys.readouterr().out)["metrics"]
-    assert main(["run", str(folder), "--json", "--quiet", "--register-mm", "8"]) == 0
+    assert main(["run", str(folder), "--json", "--quiet"]) == 0  # registers by default
     registered = json.loads(capsys.readouterr().out)["metrics"]
     # Measured: recall 0.77 and occupancy 0.78 as given, 1.0 and 1.0 registered.
     assert off["occupancy_accuracy"] < 0.9 and off["block_recall"] < 0.9
