@@ -55,31 +55,36 @@ CUES = (
     "wall_grain_deg",
     "wall_coherence",
     "interior_error",
+    "side_step",
 )
 
 # Fitted on the development sets (python -m jenga_vision.cue_fit datasets/generated/dev/*):
 # per cue, knots (the 2-98 % quantiles of the cue there) and the log-odds at each knot.
 DEFAULT_CURVES = (
     (
-        (0.0013, 0.022, 0.0576, 0.1497, 0.744, 0.9169),
-        (-2.612, -2.589, -2.085, -0.241, 5.745, 3.774),
+        (0.0011, 0.0212, 0.0571, 0.1555, 0.7418, 0.9151),
+        (-1.481, -1.957, -1.958, -0.228, 4.717, 3.513),
     ),
-    ((0.0, 0.0164, 0.1942, 0.4013, 0.619, 1.2111), (5.953, 5.195, -4.914, -2.477, -2.88, -1.812)),
+    ((0.0, 0.0164, 0.2185, 0.4149, 0.6211, 1.2034), (5.478, 5.735, -4.444, -2.645, -2.928, -1.725)),
     (
-        (0.0075, 0.046, 0.1539, 0.2924, 0.4636, 0.9573),
-        (2.467, 0.845, -0.896, -0.643, -1.853, -0.771),
-    ),
-    (
-        (0.3332, 5.5879, 24.6814, 45.5519, 65.8474, 88.0682),
-        (1.663, 1.36, 0.219, -0.477, -1.137, -2.479),
+        (0.0079, 0.044, 0.1562, 0.2994, 0.4725, 0.9723),
+        (2.55, 1.158, -1.408, -1.117, -1.496, -0.826),
     ),
     (
-        (0.0721, 0.309, 0.4789, 0.6451, 0.8017, 0.9546),
-        (-1.195, -1.159, -0.574, -0.202, 1.269, 1.011),
+        (0.2683, 5.0303, 22.4001, 44.4947, 65.4637, 87.66),
+        (1.843, 1.407, 0.4, -0.918, -1.749, -2.123),
     ),
     (
-        (0.0077, 0.0676, 0.1793, 0.2762, 0.4028, 0.7969),
-        (4.226, 0.893, -1.126, -1.412, -0.933, -0.963),
+        (0.0733, 0.3051, 0.4792, 0.6462, 0.8037, 0.9561),
+        (-1.174, -1.532, -0.492, -0.132, 1.137, 1.053),
+    ),
+    (
+        (0.0077, 0.0684, 0.1792, 0.2767, 0.4041, 0.8015),
+        (3.367, 0.161, -1.197, -1.235, -1.113, -0.994),
+    ),
+    (
+        (0.0383, 0.1674, 0.8496, 0.9637, 1.0405, 1.7552),
+        (1.574, 2.504, -0.499, -1.367, -1.412, -0.449),
     ),
 )
 
@@ -116,8 +121,8 @@ class AssignmentConfig:
 
     r2_min_minor: float = 0.05
     curves: tuple = DEFAULT_CURVES
-    hole_bias: float = -1.384
-    candidate_weight: float = 1.682
+    hole_bias: float = -1.343
+    candidate_weight: float = 1.365
     present_prior: float = 0.25
     top_full_prior: float = 2.0
 
@@ -192,7 +197,15 @@ def cue_inputs(
     values, applies : numpy.ndarray, shape (len(CUES), n)
         In the order of :data:`CUES`; values are NaN where a cue does not apply.
     """
-    values = np.stack([np.asarray(getattr(evidence, name), dtype=np.float64) for name in CUES])
+    n = len(evidence.partition_r2)
+    values = np.stack(
+        [
+            np.full(n, np.nan)
+            if getattr(evidence, name) is None
+            else np.asarray(getattr(evidence, name), dtype=np.float64)
+            for name in CUES
+        ]
+    )
     applies = np.isfinite(values)
     if evidence.partition_minor is not None:
         applies[0] &= np.nan_to_num(evidence.partition_minor, nan=0.0) >= config.r2_min_minor

@@ -203,8 +203,11 @@ def _plot(config: AssignmentConfig, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 3, figsize=(11, 6), constrained_layout=True)
-    for ax, name, (kn, lo) in zip(axes.ravel(), CUES, config.curves, strict=True):
+    cols = (len(CUES) + 1) // 2
+    fig, axes = plt.subplots(2, cols, figsize=(3.7 * cols, 6), constrained_layout=True)
+    for ax in axes.ravel()[len(CUES) :]:
+        ax.set_visible(False)
+    for ax, name, (kn, lo) in zip(axes.ravel(), CUES, config.curves, strict=False):
         ax.plot(kn, lo, "o-")
         ax.axhline(0.0, color="grey", lw=0.5)
         ax.set_title(name)

@@ -8,7 +8,7 @@ the camera centre in face coordinates (:mod:`jenga_vision.camera_geometry`) and 
 grid. :func:`trace_face_rays` casts the ray of each sample point through a box model of the
 tower and returns which surface it hits, so each cell gets the *partition* a hole would show.
 
-Three measurements then test the hole hypothesis against the image, each invariant to the
+Measurements then test the hole hypothesis against the image, each invariant to the
 blocks' own colours:
 
 ``partition_r2``
@@ -22,6 +22,13 @@ blocks' own colours:
     Where the hole would show the side of a neighbouring block, how far the cell's colour is
     from that block's front colour times the side-to-front shading ratio, which is measured on
     the tower's own sides beside the face.
+``side_step``
+    Where the hole would show one surface on both sides of the tower's outer edge (the side of
+    the neighbour behind it, seen through the hole and past the edge), the colour step across
+    that edge over the step a block shows there (its end against its own side, the tower's
+    side-to-front shading ratio): about 0.1 for a hole, about 1 for a block, whatever the
+    blocks' colours (measured on the development sets: holes' median 0.13 and 95th percentile
+    0.49, blocks' median 0.99 and 1st percentile 0.68).
 
 All are computed for every cell at once, in arrays.
 """
@@ -277,6 +284,9 @@ class HoleConfig:
         Least share of a cell its floor and wall regions must cover for ``interior_error``.
     clear_hole_r2 : float
         Cells with at least this ``partition_r2`` teach the frame's inner shading factors.
+    min_side_gap : float
+        ``side_step`` needs the tower's side and front to differ by at least this (max over
+        channels of ``|log(side_ratio)|``): a block shows no step to compare with otherwise.
     """
 
     work_mm_per_px: float = 0.5
@@ -288,11 +298,10 @@ class HoleConfig:
     edge_inside_mm: float = 2.5
     edge_outside_mm: float = 1.5
     min_background_share: float = 0.3
-    min_boundary_pairs: int = 6
     min_interior_fraction: float = 0.15
     min_interior_cover: float = 0.3
     clear_hole_r2: float = 0.6
-    boundary_clear_mm: float = 2.0
+    min_side_gap: float = 0.08
 
     def __post_init__(self) -> None:
         for name in (
@@ -341,6 +350,10 @@ class HoleEvidence:
         Share of each cell's samples outside the hole partition's largest region (after small
         regions are merged), in [0, 1) (NaN for a cell without samples): 0 where a hole would
         show one surface only, and ``partition_r2`` then carries no evidence.
+    side_step : numpy.ndarray or None
+        Median colour step (max over channels of ``|log(inside / outside)|``) across the
+        tower's outer edge where the hole would show one surface on both sides, over the
+        step of the tower's side-to-front shading ratio (NaN where that does not apply).
     """
 
     partition_r2: np.ndarray
@@ -353,6 +366,7 @@ class HoleEvidence:
     side_ratio: np.ndarray | None
     blurred: np.ndarray | None = None
     partition_minor: np.ndarray | None = None
+    side_step: np.ndarray | None = None
 
 
 def _flat_index(face: FaceFrame, uv_mm: np.ndarray, shape: tuple) -> np.ndarray:
@@ -689,6 +703,7 @@ def hole_evidence(
     # Background step across the tower's outer edges (its sides, and the table line under
     # level 0), where the hole would show background.
     background_step = np.full(n, np.nan)
+    side_step = np.full(n, np.nan)
     if layout.edges is not None:
         inner, outer, ec, group, n_groups, g_cell = layout.edges
         flat_in, flat_out = layout.flat_in, layout.flat_out
@@ -721,6 +736,35 @@ def hole_evidence(
         med[share < config.min_background_share] = np.nan
         # A cell with several outer edges keeps its smallest step.
         np.fmin.at(background_step, g_cell, med)
+        # Where the hole would show one surface on both sides of the outer edge (the side of
+        # the neighbour behind it, seen through the hole and past the tower's edge), it shows
+        # no step there; a block shows its end against its own side, whose shading ratio the
+        # tower's sides gave.
+        if side_ratio is not None:
+            gap = float(np.max(np.abs(np.log(side_ratio))))
+            lab_oh = np.full(len(outer), -1, dtype=np.int64)
+            if (~away).any():
+                hole_model = full if model is None else model
+                lab_oh[~away] = trace_face_rays(
+                    outer[~away], cam, hole_model, removed=block_of_cell[ec[~away]], **geom
+                )
+            same = (lab_in >= 0) & (lab_in == lab_oh)
+            share_s = np.bincount(group, weights=same, minlength=n_groups) / np.maximum(
+                np.bincount(group, minlength=n_groups), 1
+            )
+            if same.any() and gap >= config.min_side_gap:
+                step_s = np.max(
+                    np.abs(
+                        np.log(
+                            (_take(blurred, flat_in[same]) + 1.0)
+                            / (_take(blurred, flat_out[same]) + 1.0)
+                        )
+                    ),
+                    axis=1,
+                )
+                med_s = _group_median(group[same], step_s, n_groups) / gap
+                med_s[share_s < config.min_background_share] = np.nan
+                np.fmin.at(side_step, g_cell, med_s)
     return HoleEvidence(
         r2,
         background_step,
@@ -732,6 +776,7 @@ def hole_evidence(
         side_ratio,
         blurred,
         minor,
+        side_step,
     )
 
 

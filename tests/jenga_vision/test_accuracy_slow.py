@@ -13,14 +13,10 @@ from jenga_vision.runner import run_imageset
 from render.appearance import AppearanceConfig
 from render.dataset import DatasetConfig, write_dataset
 
-# The acceptance bars of issue 3. With the face registered (its lean found), default-r11,
-# default-r21, unseen-r16 and the occlusion set meet them and guard them (`pytest -m slow`);
-# default-r16-1280 still misses precision (98.8 %: 3 holes read as blocks, each a tunnel that
-# shows its neighbour's side above a level whose front block is gone) and occupancy (99.2 %),
-# so its case is marked `bar` (run with `pytest -m bar`) and stays out of
-# `pytest -m "slow and not bar"` until it passes.
+# The accuracy bars of issue 3, met on all five sets with the face registered (its lean found)
+# and the side_step cue; they guard it under `pytest -m slow` (before both, default-r21 and
+# default-r16-1280 missed precision, 98.9 and 98.8 %, and occupancy, 99.4 and 99.2 %).
 pytestmark = pytest.mark.slow
-OPEN = {"default-r16-1280"}
 
 UNSEEN = AppearanceConfig(
     wood_hue=(6.0, 28.0),
@@ -43,10 +39,7 @@ CASES = {
 }
 
 
-@pytest.fixture(
-    scope="module",
-    params=[pytest.param(k, marks=pytest.mark.bar) if k in OPEN else k for k in sorted(CASES)],
-)
+@pytest.fixture(scope="module", params=sorted(CASES))
 def report(request, tmp_path_factory):
     out = tmp_path_factory.mktemp(request.param) / "set"
     write_dataset(out, CASES[request.param])

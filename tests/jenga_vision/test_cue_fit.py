@@ -12,7 +12,7 @@ from jenga_vision.errors import JengaError
 
 SAMPLE = Path(__file__).resolve().parents[2] / "datasets" / "sample-front"
 OCCLUSION = Path(__file__).resolve().parents[2] / "datasets" / "sample-occlusion"
-SLOPES = np.array([4.0, -3.0, 2.0, 0.0, -1.5, 1.0])
+SLOPES = np.array([4.0, -3.0, 2.0, 0.0, -1.5, 1.0, -2.5])
 
 
 def synthetic(n: int, seed: int) -> tuple[CueTable, np.ndarray]:

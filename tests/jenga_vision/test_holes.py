@@ -107,3 +107,29 @@ def test_a_one_surface_partition_applies_no_r2_and_the_layout_cache_changes_noth
     # Another camera, another partition, on the same cached grid.
     other = _evidence(image, np.array([-180.0, 120.0, -600.0]))
     assert not np.array_equal(other.partition_minor, minor, equal_nan=True)
+
+
+def test_the_step_past_the_outer_edge_tells_a_camera_side_hole_from_its_block():
+    """On the committed sample frames (camera on the right): a hole in a slot at the face's
+    edge shows its neighbour's side on both sides of the edge, so no step (measured 0.04-0.35
+    of a block's), while a block shows its end against its own side (0.67-1.43)."""
+    import json
+    from pathlib import Path
+
+    from jenga_vision.pipeline import BlockPipeline
+
+    sample = Path(__file__).resolve().parents[2] / "datasets" / "sample-front"
+    manifest = json.loads((sample / "manifest.json").read_text())
+    holes, blocks = [], []
+    for f in manifest["frames"]:
+        image = cv2.imread(str(sample / f["image"]), cv2.IMREAD_COLOR)
+        debug = BlockPipeline().process(image, f, debug=True).debug
+        cells, step = debug.cells, debug.evidence.side_step
+        occ = f["truth"]["occupancy"]
+        applies = np.flatnonzero(np.isfinite(step))
+        assert len(applies) >= 15, f["image"]
+        for i in applies:
+            present = occ[cells.level[i]][cells.slot[i]]
+            (blocks if present else holes).append(step[i])
+    assert len(holes) >= 10 and len(blocks) >= 40
+    assert max(holes) < 0.45 < 0.6 < min(blocks)
