@@ -298,6 +298,8 @@ def register_face(
     shifts, scores = _level_scores(
         image, corners_px, face, search_mm=search_mm, mm_per_px=mm_per_px, band=band
     )
+    if len(shifts) < 2:
+        return FaceRegistration()  # a search narrower than a pixel of the strip: no room
     shifts_mm = shifts * mm_per_px
     v = (np.arange(face.levels) + 0.5) / face.levels
     if max_lean_mm > 0:

@@ -120,6 +120,8 @@ def test_without_a_lean_every_level_gets_one_shift(frames):
     assert np.all(np.diff(shifts) < 0)
     with pytest.raises(JengaError, match="max_lean_mm"):
         RegisterConfig(max_lean_mm=-1.0)
+    # A search narrower than a pixel of the strip has nothing to choose from.
+    assert register_face(image, leaned, face, search_mm=0.3, max_lean_mm=6.0).line_mm == (0, 0)
 
 
 def test_a_face_leaning_3_mm_each_way_is_read_right_only_with_the_lean(frames):
