@@ -81,6 +81,11 @@ def register(sub) -> None:
     t.add_argument("--max-attempts", type=_positive_int, help="attempt limit per trial")
     t.add_argument("--max-turns", type=_positive_int, help="turn limit per trial")
     t.add_argument("--max-wall-s", type=_positive_float, help="wall-time limit per trial")
+    t.add_argument(
+        "--solver-iterations",
+        type=_positive_int,
+        help="the world's solver iterations (default 100, as the pulls')",
+    )
     t.add_argument("--baseline", metavar="DIR", help="a run to show beside this one in the report")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_trials)
@@ -145,7 +150,16 @@ def _cmd_trials(args: argparse.Namespace) -> int:
         "max_attempts": args.max_attempts,
         "max_turns": args.max_turns,
         "max_wall_s": args.max_wall_s,
+        "physics": None,
     }
+    if args.solver_iterations is not None:
+        import dataclasses
+
+        from jenga_play.game import GAME_PHYSICS
+
+        overrides["physics"] = dataclasses.replace(
+            GAME_PHYSICS, solver_iterations=args.solver_iterations
+        )
     bar = _TrialBar(args.trials, args.quiet)
     try:
         summary = run_trials(

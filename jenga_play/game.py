@@ -50,8 +50,17 @@ from jenga_vision.tower import (
 )
 from render.frames import occupancy_of
 from render.turntable import rotate_z
+from render.world import PhysicsConfig
 
-__all__ = ["Game", "GameConfig", "TrialResult", "play"]
+__all__ = ["GAME_PHYSICS", "Game", "GameConfig", "TrialResult", "play"]
+
+#: A game's world: 100 solver iterations between pulls, not the world's 50. A tower that has
+#: lost blocks low down slides on its bottom level and creeps at 50 (measured: 1.3 mm after
+#: 16 attempts of a combined game, 0.5 mm at 100), and its falls came from that more than from
+#: the robot: combined on seeds 0-3 took 21, 15, 10 and 18 (three falls) at 50, and 18, 22, 25
+#: and 22 (no fall, every game still going at the 15-minute cap) at 100, about 1.4x the wall
+#: time an attempt.
+GAME_PHYSICS = PhysicsConfig(solver_iterations=100)
 
 _PROFILE_POINTS = 80
 # An aborted pull that moved its block this far has left it out of its slot: the camera may
@@ -110,6 +119,10 @@ class GameConfig:
         The Removal Feasibility Planner.
     skills : SkillConfig
         The arm's skills.
+    physics : PhysicsConfig
+        The world's solver settings and materials: :data:`GAME_PHYSICS` by default
+        (``jenga-play trials --solver-iterations`` changes its iterations; the pulls keep
+        ``skills.pull_solver_iterations``).
     opponent : str or None
         ``"random"`` or ``"greedy"`` for a versus game (the opponent moves second).
     """
@@ -133,6 +146,7 @@ class GameConfig:
     drag_watch: DragWatchConfig = field(default_factory=DragWatchConfig)
     feasibility: FeasibilityConfig = field(default_factory=FeasibilityConfig)
     skills: SkillConfig = field(default_factory=SkillConfig)
+    physics: PhysicsConfig = GAME_PHYSICS
     opponent: str | None = None
 
     def __post_init__(self) -> None:
@@ -962,6 +976,7 @@ def build_robot(config: GameConfig, seed: int) -> Robot:
         dispersion=DispersionConfig() if config.dispersion else None,
         visual=config.perception == "vision",
         config=config.skills,
+        physics=config.physics,
         settle_s=0.5,
     )
     return robot

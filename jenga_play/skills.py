@@ -929,6 +929,7 @@ class _Recorder:
         self.phases: list[tuple[float, str]] = []
         self.others_max = 0.0
         self.count = 0
+        self.push_begin: int | None = None  # the first sample of a centre block's push
 
     def phase(self, label: str) -> None:
         """Mark the start of a phase."""
@@ -1056,6 +1057,7 @@ def _finish(
     reason: str,
     start_time: float,
     pull_window: tuple[int, int] | None = None,
+    push_window: tuple[int, int] | None = None,
     final_pose: tuple[np.ndarray, np.ndarray] | None = None,
     alignment: Callable[[], dict[str, float]] | None = None,
 ) -> SkillResult:
@@ -1078,12 +1080,18 @@ def _finish(
     others_max = max([rec.others_max, *moved.values()])
     force, model = np.asarray(rec.force), np.asarray(rec.model)
     peak = peak_model = 0.0
-    if pull_window is not None and pull_window[1] > pull_window[0]:
-        seg = force[pull_window[0] : pull_window[1]]
+    # A centre block's push counts as its pull does: a push stopped by the force judgment
+    # reported a peak of 0 N (it never reached the pull) beside "push force 0.381 N above".
+    for window in (push_window, pull_window):
+        if window is None or window[1] <= window[0]:
+            continue
+        seg = force[window[0] : window[1]]
         i = int(np.argmax(seg))
+        if seg[i] <= peak:
+            continue
         span = robot.arm.config.ft_window * w.physics.time_step_s / robot.config.tick_s
-        j = pull_window[0] + i
-        first = max(pull_window[0], j + 1 - max(1, round(span)))
+        j = window[0] + i
+        first = max(window[0], j + 1 - max(1, round(span)))
         peak, peak_model = float(seg[i]), float(model[first : j + 1].mean())
     aligned = alignment() if alignment is not None else None
     if aligned is not None and outcome == "placed":
@@ -1143,6 +1151,7 @@ def _finish_stopped(
     skill: str,
     start_time: float,
     pull_window: tuple[int, int] | None = None,
+    push_window: tuple[int, int] | None = None,
 ) -> SkillResult:
     """End a skill that was stopped: note where the block is, back off, gather the result."""
     w = robot.world
@@ -1156,6 +1165,7 @@ def _finish_stopped(
         reason=stop.reason,
         start_time=start_time,
         pull_window=pull_window,
+        push_window=push_window,
         final_pose=final,
     )
 
@@ -1370,12 +1380,17 @@ def _extract(
     opening = min(arm.config.max_opening_m, dims.width_m + cfg.jaw_clearance_m)
     tip = arm.config.tcp_to_tip_m
     pull_window: tuple[int, int] | None = None
+    push_window: tuple[int, int] | None = None
     try:
         rec.phase("turn")
         centre, d = robot.face_block(name, end=end)
         if push_first:
             push_check = should_abort if watch_push else None
-            _push_through(robot, rec, name, centre, d, limit, face_half, push_check)
+            try:
+                _push_through(robot, rec, name, centre, d, limit, face_half, push_check)
+            finally:
+                if rec.push_begin is not None:
+                    push_window = (rec.push_begin, len(rec.times))
             if push_check is not None and hasattr(push_check, "restart"):
                 # The watches look from where the table stood: after the turn, afresh.
                 push_check.restart()
@@ -1472,6 +1487,7 @@ def _extract(
             reason=reason,
             start_time=start_time,
             pull_window=pull_window,
+            push_window=push_window,
             final_pose=final,
         )
     except _StopError as stop:
@@ -1484,6 +1500,7 @@ def _extract(
             skill=skill,
             start_time=start_time,
             pull_window=pull_window,
+            push_window=push_window,
         )
 
 
@@ -1519,6 +1536,7 @@ def _push_through(
     far_out = float(-(pos_t[:2] @ d_t[:2])) + dims.length_m / 2.0 - face_half
     depth = cfg.push_depth_m - far_out
     rec.work_along(d, push=True)
+    rec.push_begin = len(rec.times)
     target = near_end - d * depth + d * tip
 
     def monitor() -> None:

@@ -4,6 +4,7 @@ Fast ones use small towers and the simulator's truth for the robot's eyes (the v
 in ``test_game_vision.py``); each builds real pybullet worlds and runs the real arm.
 """
 
+import dataclasses
 import json
 import types
 
@@ -361,6 +362,15 @@ def test_protocols_are_the_papers_set_ups():
         protocol_config("hasbro")
     with pytest.raises(JengaError, match="levels"):
         protocol_config("demo", levels=40)
+    # Games run the world at 100 solver iterations (50 let a played tower slide and creep),
+    # and a protocol's physics can be changed.
+    assert kimura.physics.solver_iterations == 100
+    physics = dataclasses.replace(kimura.physics, solver_iterations=60)
+    robot = build_robot(protocol_config("demo", levels=3, physics=physics), seed=0)
+    try:
+        assert robot.world.physics.solver_iterations == 60
+    finally:
+        robot.close()
 
 
 def test_trials_write_as_they_go_and_resume_without_losing_finished_trials(tmp_path):
@@ -405,7 +415,10 @@ def test_trials_command_writes_summary_attempts_figures_and_report(tmp_path, cap
     out = tmp_path / "wang"
     argv = ["trials", "--protocol", "wang2009", "--strategy", "wang2009", "--trials", "1"]
     argv += ["--out", str(out), "--max-attempts", "1", "--perception", "truth", "--quiet"]
+    argv += ["--solver-iterations", "60"]
     assert cli.main(argv) == 0
+    run = json.loads((out / "run.json").read_text())
+    assert run["config"]["physics"]["solver_iterations"] == 60
     assert "wang2009 / wang2009 (truth): 1 trials" in capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
     assert summary["protocol"] == "wang2009" and summary["config"]["possible_extractions"] == 8

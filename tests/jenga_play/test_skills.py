@@ -651,6 +651,9 @@ def test_a_loaded_centre_push_stops_at_the_force_threshold_without_moving_the_to
         r = extract(robot, "L3S1", max_force_N=0.41)
         assert r.outcome == "aborted", r.reason
         assert "push force" in r.reason
+        # The push's peak is the result's (it read 0 N: only a pull's window was looked at).
+        assert 0.41 < r.peak_force_N < 0.5, r.peak_force_N
+        assert f"{r.peak_force_N:.3f} N above" in r.reason
         assert r.others_max_displacement_m < 0.001  # measured 0.42 mm
         assert not r.collapsed
     finally:
