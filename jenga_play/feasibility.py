@@ -16,9 +16,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from jenga_vision.errors import ImpossibleTowerError, JengaError
 from jenga_vision.tower import TowerSpec, parse_block_name, validate_occupancy
+
+if TYPE_CHECKING:
+    from render.world import PhysicsConfig
 
 __all__ = ["Feasibility", "FeasibilityConfig", "FeasibilityPlanner"]
 
@@ -82,13 +86,22 @@ class FeasibilityPlanner:
         The nominal block; the copy's height follows the occupancy it is given.
     config : FeasibilityConfig
         Mode and timings.
+    physics : PhysicsConfig, optional
+        The copy's solver settings (a game passes its world's); the world's defaults if None.
+        A copy at 50 solver iterations of a tall perceived tower creeps by itself: in a
+        ``combined`` game at 100 iterations every removal of its last turns was rejected,
+        its copy having moved 2.0-5.1 mm in the 0.5 s watch whatever was removed.
     """
 
     def __init__(
-        self, spec: TowerSpec = TowerSpec(), config: FeasibilityConfig = FeasibilityConfig()
+        self,
+        spec: TowerSpec = TowerSpec(),
+        config: FeasibilityConfig = FeasibilityConfig(),
+        physics: PhysicsConfig | None = None,
     ):
         self.spec = spec
         self.config = config
+        self.physics = physics
         self._key: tuple | None = None
         self._world = None
         self._settled = None
@@ -118,8 +131,14 @@ class FeasibilityPlanner:
         self.close()
         validate_occupancy(occupancy, levels=len(occupancy))
         spec = replace(self.spec, levels=len(occupancy))
+        kw = {} if self.physics is None else {"physics": self.physics}
         world = JengaWorld(
-            spec, seed=0, dispersion=None, occupancy=[list(r) for r in occupancy], visual=False
+            spec,
+            seed=0,
+            dispersion=None,
+            occupancy=[list(r) for r in occupancy],
+            visual=False,
+            **kw,
         )
         try:
             world.settle(self.config.settle_s)

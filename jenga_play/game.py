@@ -370,7 +370,9 @@ class Game:
         self.allowed = allowed
         self.exit_ends = dict(exit_ends or {})
         self.result = TrialResult(seed=seed)
-        self.planner = FeasibilityPlanner(robot.world.spec, config.feasibility)
+        self.planner = FeasibilityPlanner(
+            robot.world.spec, config.feasibility, physics=robot.world.physics
+        )
         self.occupancy: list[list[int]] | None = None
         # What the robot believes from its own moves (None before the first look).
         self.expected: list[list[int]] | None = None

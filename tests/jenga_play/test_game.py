@@ -13,6 +13,7 @@ import pytest
 
 from jenga_play.feasibility import FeasibilityConfig, FeasibilityPlanner
 from jenga_play.game import (
+    GAME_PHYSICS,
     Game,
     GameConfig,
     _holes_stay,
@@ -62,6 +63,25 @@ def test_feasibility_planner_rejects_a_removal_whose_copy_stands_but_moves_too_m
     assert not bad.feasible and "too much" in bad.reason, bad.reason
     with pytest.raises(JengaError, match="max_drift_m"):
         FeasibilityConfig(max_drift_m=0.0)
+
+
+def test_feasibility_planner_copies_the_tower_with_the_games_solver_settings():
+    # A tall perceived tower (20 levels, one side gone from levels 1-13) at the world's 50
+    # iterations creeps 2.0 mm in the watch with nothing removed, and a harmless side removal
+    # is rejected (2.41 mm); at a game's 100 iterations the copy stands still (0.41 mm).
+    rng = np.random.default_rng(1)
+    occ = full_occupancy(20)
+    for level in range(1, 14):
+        occ[level][rng.choice([0, 2])] = 0
+    occ[19] = [0, 1, 0]
+    with FeasibilityPlanner(TowerSpec()) as planner:
+        at_50 = planner.check(occ, "L16S0")
+    with FeasibilityPlanner(TowerSpec(), physics=GAME_PHYSICS) as planner:
+        at_100 = planner.check(occ, "L16S0")
+        fell = planner.check(occ, "L5S1")  # a side and the centre gone: it still falls
+    assert not at_50.feasible and "too much" in at_50.reason, at_50.reason
+    assert at_100.feasible, at_100.reason
+    assert not fell.feasible and "falls" in fell.reason, fell.reason
 
 
 class _Scripted(Strategy):
