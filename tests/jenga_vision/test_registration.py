@@ -74,6 +74,16 @@ def test_off_turns_it_off_and_bad_settings_are_refused(frames):
         RegisterConfig(search_mm=5.0, band=0.0)
 
 
+def _wrong_cells(occupancy, truth) -> list[tuple[int, int]]:
+    """The decided cells of ``occupancy`` that ``truth`` disagrees with."""
+    return [
+        (lv, s)
+        for lv, row in enumerate(occupancy)
+        for s, v in enumerate(row)
+        if v is not None and v != truth[lv][s]
+    ]
+
+
 def test_the_pipeline_reads_a_face_its_corners_miss_by_6_mm_only_when_it_registers(frames):
     image, f, face = frames[0]
     truth = f["truth"]["occupancy"]
@@ -81,13 +91,7 @@ def test_the_pipeline_reads_a_face_its_corners_miss_by_6_mm_only_when_it_registe
 
     def wrong(config: PipelineConfig) -> tuple[int, float]:
         result = BlockPipeline(config).process(image, moved)
-        cells = [
-            (lv, s)
-            for lv, row in enumerate(result.occupancy)
-            for s, v in enumerate(row)
-            if v is not None and v != truth[lv][s]
-        ]
-        return len(cells), result.face_shift_mm
+        return len(_wrong_cells(result.occupancy, truth)), result.face_shift_mm
 
     registered, shift = wrong(PipelineConfig(register=RegisterConfig(search_mm=12.0)))
     unregistered, none = wrong(PipelineConfig(register=RegisterConfig(search_mm=0.0)))
@@ -137,13 +141,7 @@ def test_a_face_leaning_3_mm_each_way_is_read_right_only_with_the_lean(frames):
 
     def read(config: PipelineConfig):
         result = BlockPipeline(config).process(image, leaned)
-        wrong = [
-            (lv, s)
-            for lv, row in enumerate(result.occupancy)
-            for s, v in enumerate(row)
-            if v is not None and v != truth[lv][s]
-        ]
-        return wrong, result
+        return _wrong_cells(result.occupancy, truth), result
 
     wrong_lean, lean = read(PipelineConfig())
     wrong_one, _ = read(PipelineConfig(register=RegisterConfig(max_lean_mm=0.0)))
