@@ -124,21 +124,20 @@ class FeasibilityPlanner:
     def _copy(self, occupancy: tuple[tuple[int, ...], ...]):
         from dataclasses import replace
 
-        from render.world import JengaWorld
+        from render.world import JengaWorld, PhysicsConfig
 
         if self._key == occupancy and self._world is not None:
             return self._world
         self.close()
         validate_occupancy(occupancy, levels=len(occupancy))
         spec = replace(self.spec, levels=len(occupancy))
-        kw = {} if self.physics is None else {"physics": self.physics}
         world = JengaWorld(
             spec,
             seed=0,
             dispersion=None,
             occupancy=[list(r) for r in occupancy],
+            physics=PhysicsConfig() if self.physics is None else self.physics,
             visual=False,
-            **kw,
         )
         try:
             world.settle(self.config.settle_s)
