@@ -365,6 +365,19 @@ def _ranked(view: View) -> list[tuple[str, float, float]]:
     return rows
 
 
+def full_level_pull_force_N(view: View, name: str) -> float:
+    """Eq. (7) for a block carrying a third of the load above its level, plus its own weight.
+
+    ``mu (N_above + N_below)`` with ``N_above`` a third of the weight of the blocks above the
+    block's level and ``N_below = N_above + m g``: the model's ``f_pull`` of a block of a
+    full level of a nominal tower (the model's solution of such a level is this split).
+    """
+    level, _ = parse_block_name(name)
+    above = sum(sum(row) for row in view.occupancy[level + 1 :])
+    weight = view.spec.block_mass_kg * 9.81
+    return view.mu * (2.0 * above * weight / 3.0 + weight)
+
+
 @dataclass
 class _ForceJudgment(Strategy):
     """Kimura et al.'s force threshold and its raises, with the memory of stopped blocks.
@@ -502,6 +515,21 @@ class Combined(_ForceJudgment):
         When every candidate was aborted, the scale grows by ``raise_factor`` up to
         ``max_scale``. A block the force judgment stopped is not offered again while its
         threshold is no higher and the holes around it are as they were (as Kimura2010).
+        One raise goes straight to ``max_scale``: every rung of a ladder probes every
+        stopped block again, and Kimura et al.'s 1.2x rungs spent 144 of 526 attempts of
+        four games (seeds 0-3) on blocks already felt tight, 3 of them coming out. A block
+        that comes out under a rung of the ladder comes out under its top as well.
+    reference : {"full_level", "model"}
+        What the scale multiplies. ``"model"`` is the model's ``f_pull``; ``"full_level"``
+        (the default) is the larger of it and the block's pull force were its level full
+        (a third of the load above on it, :func:`full_level_pull_force_N`). The two differ
+        for a side block beside its centre once the other side is gone: the rigid model puts
+        the whole level above on the centre (the load's line runs through it) and leaves the
+        side a few hundredths of a newton, but the stack above is not a free body and the
+        side carries a share (measured on seed 0's tower: L3S0, L5S0, L8S0, L9S0 with their
+        mate S2 out pulled at 0.56, 0.46, 0.15, 0.21 N, 0.24-0.69 of the full-level force,
+        every other block moving under 0.5 mm; the model's ``f_pull`` gave them 0.08-0.18 N
+        thresholds that stopped them in every round).
     motion_mm : float
         Abort when the tower's top moves more than this.
     drag_mm : float
@@ -512,13 +540,21 @@ class Combined(_ForceJudgment):
 
     threshold_scale: float = 0.35
     floor_factor: float = 3.0
-    raise_factor: float = 1.2
+    raise_factor: float = 2.2
     max_scale: float = 0.75
     motion_mm: float = 1.5
     drag_mm: float = 1.0
+    reference: str = "full_level"
     name: str = "combined"
     uses_feasibility: bool = True
     felt: dict[str, str] = field(default_factory=dict, init=False)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.reference not in ("full_level", "model"):
+            raise JengaError(
+                f"Combined.reference must be 'full_level' or 'model', got {self.reference!r}"
+            )
 
     def _prior(self, name: str) -> int:
         """0: known or inferred loose, 1: no evidence, 2: inferred tight, 3: felt tight."""
@@ -541,6 +577,12 @@ class Combined(_ForceJudgment):
         monitor aborts as well.
         """
         ranked = _ranked(view)
+        ref = "f_pull"
+        if self.reference == "full_level":
+            ref = "f_ref"
+            ranked = [
+                (m, margin, max(f, full_level_pull_force_N(view, m))) for m, margin, f in ranked
+            ]
         order = {m: i for i, (m, _, _) in enumerate(ranked)}
         # Among blocks nothing is known of, sides before centres: a tight side's pull stops
         # at the force threshold with the tower unmoved (measured: 0.46 mm), and then says
@@ -556,10 +598,10 @@ class Combined(_ForceJudgment):
                 max_force_N=threshold,
                 max_motion_mm=self.motion_mm,
                 max_drag_mm=self.drag_mm,
-                model_force_N=f_pull,
-                why=f"prior {self._prior(m)}, margin {margin:.4f} N, f_pull x {self.scale:.2f}",
+                model_force_N=f_ref,
+                why=f"prior {self._prior(m)}, margin {margin:.4f} N, {ref} x {self.scale:.2f}",
             )
-            for (m, margin, f_pull), threshold in self._thresholds(view, rows)
+            for (m, margin, f_ref), threshold in self._thresholds(view, rows)
         ]
 
     def record(self, choice, outcome, *, movement_mm, peak_force_N) -> None:

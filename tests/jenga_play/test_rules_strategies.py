@@ -13,6 +13,8 @@ from jenga_play.strategies import (
     RandomLegal,
     View,
     Wang2009,
+    _ranked,
+    full_level_pull_force_N,
     make_strategy,
 )
 from jenga_vision.errors import JengaError
@@ -212,12 +214,43 @@ def test_combined_does_not_probe_a_tight_block_again_until_its_hold_or_threshold
     view = _view(12)
     rng = np.random.default_rng(0)
     first = _stop_the_first_choice(s, view, rng)
-    # A raise lifts its threshold (and the floor) past the one it stopped at.
+    # A raise lifts its threshold (and the floor) past the one it stopped at: in one step
+    # to the top of the scale, and no further.
     assert s.next_round()
+    assert s.scale == pytest.approx(s.max_scale)
     again = {c.name: c for c in s.choices(view, rng)}
-    assert again[first.name].max_force_N == pytest.approx(first.max_force_N * s.raise_factor)
+    assert again[first.name].max_force_N == pytest.approx(
+        first.max_force_N * s.max_scale / s.threshold_scale
+    )
+    assert not s.next_round()
     s.record(first, "extracted", movement_mm=0.1, peak_force_N=0.1)
     assert s.felt_tight == {} and s.scale == pytest.approx(s.threshold_scale)
+
+
+def test_combined_scales_a_side_beside_its_centre_from_the_full_level_force():
+    # With L5S2 gone the rigid model hangs level 6 on the centre and leaves L5S0 0.03 N;
+    # the world's L5S0 then pulls at about half its full-level force (0.46 N of 0.72 N on
+    # seed 0's tower), so its threshold is scaled from the full-level force.
+    occ = [list(r) for r in full_occupancy(18)]
+    occ[5][2] = 0
+    view = View(tuple(map(tuple, occ)))
+    rng = np.random.default_rng(0)
+    model = {m: f for m, _, f in _ranked(view)}
+    full = full_level_pull_force_N(view, "L5S0")
+    # A third of 12 levels' weight on it, two of its faces rubbing, plus its own weight.
+    w = 0.0128 * 9.81
+    assert full == pytest.approx(0.213 * (2 * 36 * w / 3 + w))
+    assert model["L5S0"] < 0.1 * full
+    # A block of a full level: the model's f_pull is the full-level force.
+    assert model["L7S0"] == pytest.approx(full_level_pull_force_N(view, "L7S0"))
+    ours = {c.name: c for c in Combined().choices(view, rng)}
+    assert ours["L5S0"].max_force_N == pytest.approx(0.35 * full)
+    assert ours["L5S0"].model_force_N == pytest.approx(full)
+    plain = {c.name: c for c in Combined(reference="model").choices(view, rng)}
+    floor = 3.0 * view.loose_force_N
+    assert plain["L5S0"].max_force_N == pytest.approx(floor)
+    with pytest.raises(JengaError, match="reference"):
+        Combined(reference="nominal")
 
 
 def test_random_strategy_is_seeded_and_legal():
