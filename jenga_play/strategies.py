@@ -413,8 +413,12 @@ class _ForceJudgment(Strategy):
         floor = self.floor_factor * view.loose_force_N * raised
         for row in rows:
             threshold = max(floor, self.scale * row[2])
-            if not _known_tight(self.felt_tight, row[0], threshold, view):
+            if not self._stopped(row[0], threshold, view):
                 yield row, threshold
+
+    def _stopped(self, name: str, threshold_N: float, view: View) -> bool:
+        """Whether the memory of stopped blocks leaves ``name`` out at ``threshold_N``."""
+        return _known_tight(self.felt_tight, name, threshold_N, view)
 
     def _remember(self, choice: Choice, outcome: str) -> None:
         """Learn from an attempt's outcome.
@@ -527,7 +531,7 @@ class Combined(_ForceJudgment):
         the whole level above on the centre (the load's line runs through it) and leaves the
         side a few hundredths of a newton, but the stack above is not a free body and the
         side carries a share (measured on seed 0's tower: L3S0, L5S0, L8S0, L9S0 with their
-        mate S2 out pulled at 0.56, 0.46, 0.15, 0.21 N, 0.24-0.69 of the full-level force,
+        mate S2 out pulled at 0.56, 0.46, 0.15, 0.21 N, 0.29-0.72 of the full-level force,
         every other block moving under 0.5 mm; the model's ``f_pull`` gave them 0.08-0.18 N
         thresholds that stopped them in every round).
     motion_mm : float
@@ -555,6 +559,19 @@ class Combined(_ForceJudgment):
             raise JengaError(
                 f"Combined.reference must be 'full_level' or 'model', got {self.reference!r}"
             )
+
+    def _stopped(self, name: str, threshold_N: float, view: View) -> bool:
+        """As Kimura2010's memory, but a stopped block whose hold changed waits for the top.
+
+        A changed hold gives a block stopped at a threshold its chance again only at the top
+        of the scale: a removal beside a stopped block seldom loosens it (in four games,
+        seeds 0-3, 39 such blocks were pulled again at no higher a threshold and 1 came out),
+        and at the top of the scale what it felt says nothing yet.
+        """
+        felt = self.felt_tight.get(name)
+        if felt is not None and threshold_N <= 1.05 * felt[0] and self.scale < self.max_scale:
+            return True
+        return super()._stopped(name, threshold_N, view)
 
     def _prior(self, name: str) -> int:
         """0: known or inferred loose, 1: no evidence, 2: inferred tight, 3: felt tight."""

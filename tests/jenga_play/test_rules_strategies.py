@@ -168,10 +168,24 @@ def _stop_the_first_choice(s, view, rng):
     s.record(first, "aborted_force", movement_mm=None, peak_force_N=1.0)
     assert first.name not in [c.name for c in s.choices(view, rng)]
     assert s.state()["felt_tight"] == {first.name: pytest.approx(first.max_force_N, abs=1e-4)}
-    # A block taken beside it (the level above) changes its hold: probed again.
-    taken = [list(r) for r in full_occupancy(12)]
-    taken[level + 1][1] = 0
-    assert first.name in [c.name for c in s.choices(View(tuple(map(tuple, taken))), rng)]
+    # A block taken beside it (the level above) changes its hold: probed again (by
+    # Combined only at the top of its scale, and the scale is left where it was).
+    taken = View(
+        tuple(
+            map(
+                tuple,
+                [[0, 1, 1] if i == level + 1 else r for i, r in enumerate(full_occupancy(12))],
+            )
+        )
+    )
+    if isinstance(s, Combined):
+        assert first.name not in [c.name for c in s.choices(taken, rng)]
+        scale = s.scale
+        s.scale = s.max_scale
+        assert first.name in [c.name for c in s.choices(taken, rng)]
+        s.scale = scale
+    else:
+        assert first.name in [c.name for c in s.choices(taken, rng)]
     return first
 
 
@@ -229,8 +243,8 @@ def test_combined_does_not_probe_a_tight_block_again_until_its_hold_or_threshold
 
 def test_combined_scales_a_side_beside_its_centre_from_the_full_level_force():
     # With L5S2 gone the rigid model hangs level 6 on the centre and leaves L5S0 0.03 N;
-    # the world's L5S0 then pulls at about half its full-level force (0.46 N of 0.72 N on
-    # seed 0's tower), so its threshold is scaled from the full-level force.
+    # the world's L5S0 then pulls at about two thirds of its full-level force (0.46 N of
+    # 0.67 N on seed 0's tower), so its threshold is scaled from the full-level force.
     occ = [list(r) for r in full_occupancy(18)]
     occ[5][2] = 0
     view = View(tuple(map(tuple, occ)))
