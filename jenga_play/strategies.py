@@ -520,9 +520,9 @@ class Combined(_ForceJudgment):
         ``max_scale``. A block the force judgment stopped is not offered again while its
         threshold is no higher and the holes around it are as they were (as Kimura2010).
         One raise goes straight to ``max_scale``: every rung of a ladder probes every
-        stopped block again, and Kimura et al.'s 1.2x rungs spent 144 of 526 attempts of
-        four games (seeds 0-3) on blocks already felt tight, 3 of them coming out. A block
-        that comes out under a rung of the ladder comes out under its top as well.
+        stopped block again (with Kimura et al.'s 1.2x rungs, four games on seeds 0-3 spent
+        144 of their 526 attempts on blocks already felt tight, and 3 of those came out),
+        and a block that comes out under a rung of the ladder comes out under its top.
     reference : {"full_level", "model"}
         What the scale multiplies. ``"model"`` is the model's ``f_pull``; ``"full_level"``
         (the default) is the larger of it and the block's pull force were its level full

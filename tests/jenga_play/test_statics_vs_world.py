@@ -124,6 +124,25 @@ def test_a_loose_centre_carries_nothing_in_world_and_model():
         assert measured[name] < 0.02 * state.weight_above_N(lv), name
 
 
+@pytest.mark.parametrize("dispersed", [False, True])
+def test_a_side_beside_its_centre_carries_a_share_the_rigid_model_gives_the_centre(dispersed):
+    # Once a level's other side is gone, the model puts the whole level above on the centre
+    # (the load's line runs through it) and nothing on the side; the world's stack above is
+    # not a free body, and the side carries about two thirds of a full level's share
+    # (measured at 100 iterations: 0.48-2.66 N against thirds of 1.0-1.76 N, 18 cases).
+    # Combined's force threshold is scaled from that share (strategies.Combined.reference).
+    world, state = _built(18, {5: (1, 1, 0)}, dispersed=dispersed, seed=0)
+    with world:
+        assert world.settle().at_rest
+        measured = world.block_loads_N()
+        third = world.weight_above_N(6) / 3.0
+    model = tower_forces(state).block_loads_N()
+    assert model["L5S0"] < 0.01 * third
+    assert model["L5S1"] == pytest.approx(3.0 * third, rel=0.01)
+    assert 0.4 * third < measured["L5S0"] < 1.0 * third
+    assert measured["L5S0"] + measured["L5S1"] == pytest.approx(3.0 * third, rel=0.02)
+
+
 @pytest.mark.parametrize(
     ("levels", "rows", "dispersed", "removed", "stands"),
     [
