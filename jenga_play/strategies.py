@@ -331,7 +331,12 @@ def _neighbourhood(view: View, name: str) -> tuple:
 
 
 def _known_tight(
-    felt_tight: dict[str, tuple[float, tuple]], name: str, threshold_N: float, view: View
+    felt_tight: dict[str, tuple[float, tuple]],
+    name: str,
+    threshold_N: float,
+    view: View,
+    *,
+    any_hold: bool = False,
 ) -> bool:
     """Whether a pull of ``name`` at ``threshold_N`` is known to be stopped.
 
@@ -341,13 +346,13 @@ def _known_tight(
     kimura2010's seeds 0-1: 149 of 182 attempts were force aborts, 111 of them of a block
     already stopped in that game, mostly at the same threshold after a success elsewhere had
     set the scale back). A raised threshold, a model force grown by a heavier load, or a
-    removal beside the block give it its chance again.
+    removal beside the block give it its chance again; with ``any_hold`` a removal does not.
     """
     felt = felt_tight.get(name)
     if felt is None:
         return False
     felt_N, hold = felt
-    return threshold_N <= 1.05 * felt_N and hold == _neighbourhood(view, name)
+    return threshold_N <= 1.05 * felt_N and (any_hold or hold == _neighbourhood(view, name))
 
 
 def _ranked(view: View) -> list[tuple[str, float, float]]:
@@ -374,8 +379,7 @@ def full_level_pull_force_N(view: View, name: str) -> float:
     """
     level, _ = parse_block_name(name)
     above = sum(sum(row) for row in view.occupancy[level + 1 :])
-    weight = view.spec.block_mass_kg * 9.81
-    return view.mu * (2.0 * above * weight / 3.0 + weight)
+    return view.loose_force_N * (2.0 * above / 3.0 + 1.0)
 
 
 @dataclass
@@ -568,10 +572,8 @@ class Combined(_ForceJudgment):
         seeds 0-3, 39 such blocks were pulled again at no higher a threshold and 1 came out),
         and at the top of the scale what it felt says nothing yet.
         """
-        felt = self.felt_tight.get(name)
-        if felt is not None and threshold_N <= 1.05 * felt[0] and self.scale < self.max_scale:
-            return True
-        return super()._stopped(name, threshold_N, view)
+        below_top = self.scale < self.max_scale
+        return _known_tight(self.felt_tight, name, threshold_N, view, any_hold=below_top)
 
     def _prior(self, name: str) -> int:
         """0: known or inferred loose, 1: no evidence, 2: inferred tight, 3: felt tight."""

@@ -170,14 +170,9 @@ def _stop_the_first_choice(s, view, rng):
     assert s.state()["felt_tight"] == {first.name: pytest.approx(first.max_force_N, abs=1e-4)}
     # A block taken beside it (the level above) changes its hold: probed again (by
     # Combined only at the top of its scale, and the scale is left where it was).
-    taken = View(
-        tuple(
-            map(
-                tuple,
-                [[0, 1, 1] if i == level + 1 else r for i, r in enumerate(full_occupancy(12))],
-            )
-        )
-    )
+    rows = [list(r) for r in full_occupancy(12)]
+    rows[level + 1][1] = 0
+    taken = View(tuple(map(tuple, rows)))
     if isinstance(s, Combined):
         assert first.name not in [c.name for c in s.choices(taken, rng)]
         scale = s.scale
