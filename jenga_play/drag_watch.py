@@ -68,25 +68,27 @@ class DragWatchConfig:
     every_s : float
         Simulated time between two frames.
     width_px, height_px : int
-        Frame size.
+        Frame size: the band of three levels and the face's width with 4.5-5 mm to spare
+        (a frame costs in proportion to its pixels: :class:`PullWatchConfig`).
     noise_sd : float
         Sensor noise (8-bit grey levels).
     distance_m : float
         The camera's distance from the side face.
     fov_deg : float
-        Vertical field of view: at 0.35 m, 12 degrees span 74 mm (three levels and room),
-        0.31 mm a pixel at 240 rows.
+        Vertical field of view: at 0.35 m, 8.815 degrees span 54 mm (three levels and
+        room), 0.31 mm a pixel at 176 rows (12 degrees at the 240 rows of a 320 x 240 frame
+        before).
     faces : tuple of str
         The side faces watched: ``"far"`` (away from the pulled block) and ``"near"`` (on its
         side; for a centre block, the other face).
     """
 
     every_s: float = 0.1
-    width_px: int = 320
-    height_px: int = 240
+    width_px: int = 272
+    height_px: int = 176
     noise_sd: float = 1.5
     distance_m: float = 0.35
-    fov_deg: float = 12.0
+    fov_deg: float = 8.815
     faces: tuple[str, ...] = ("far", "near")
 
     def __post_init__(self) -> None:

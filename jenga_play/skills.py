@@ -118,6 +118,11 @@ class SkillConfig:
         2.4-10 mm off their slots in 4 of 44 placements, against 1 of 26).
     near_speed_mps : float
         The last centimetres in to a block, and out again with a block in the jaws.
+    grasp_speed_mps : float
+        The jaws' last move in, from the pre-grasp point to around the block's end (open
+        ``jaw_clearance_m`` wider than the block, touching nothing). Unlike the moves before
+        it, the tower is not frozen (the jaws come within 2 mm of it): at the near speed this
+        was 0.72 s of physics in every attempt.
     back_off_speed_mps, back_off_accel_mps2 : float
         Out again with open, empty jaws (or the nail) after a stopped pull or push, after a
         push and after a placement, straight back along the approach (the jaws are
@@ -125,6 +130,14 @@ class SkillConfig:
         of each aborted attempt's 6.5-8.5.
     pull_speed_mps : float
         Pull speed (physics-notes.md measured pulls at 3 cm/s).
+    pull_fast_after_m, pull_fast_speed_mps, pull_fast_accel_mps2 : float
+        Once the block has come ``pull_fast_after_m`` out at ``pull_speed_mps``, the rest of
+        the pull speeds up to ``pull_fast_speed_mps`` at ``pull_fast_accel_mps2`` and brakes
+        at it (equal speeds keep one pace). In 19 games (``combined``, ``kimura2010``,
+        ``random``) all 660 force aborts came within 27 mm of the block's start (99 % within
+        12 mm), and 27 of 29 motion aborts within 34 mm (the other two: blocks that fell
+        out): the judgments are made early, and the slow rest of a side block's 85 mm was
+        a third of each extraction's pull.
     pull_accel_mps2 : float
         Acceleration to and from the pull speed (and the centre push's). While the hand
         accelerates, the wrist reads more than the tower's friction on the block (its
@@ -162,7 +175,9 @@ class SkillConfig:
     grip_timeout_s : float
         How long the jaws may take to open, close or reach the grip force.
     hold_s : float
-        How long the tower is watched after the skill.
+        How long, at most, the tower is watched after the skill: the watch ends once every
+        block has been at rest for ``CollapseCriteria.rest_window_s`` (a game judges the
+        tower again after it: ``GameConfig.judge_s``).
     pull_solver_iterations : int
         Solver iterations while a block slides (physics-notes.md: 50 let a sliding block drag its
         neighbours millimetres, 100 did not).
@@ -183,9 +198,13 @@ class SkillConfig:
     carry_speed_mps: float = 0.075
     carry_accel_mps2: float = 0.6
     near_speed_mps: float = 0.03
+    grasp_speed_mps: float = 0.06
     back_off_speed_mps: float = 0.1
     back_off_accel_mps2: float = 0.5
     pull_speed_mps: float = 0.03
+    pull_fast_after_m: float = 0.035
+    pull_fast_speed_mps: float = 0.06
+    pull_fast_accel_mps2: float = 0.2
     pull_accel_mps2: float = 0.05
     push_speed_mps: float = 0.02
     standoff_m: float = 0.03
@@ -212,9 +231,13 @@ class SkillConfig:
             "carry_speed_mps",
             "carry_accel_mps2",
             "near_speed_mps",
+            "grasp_speed_mps",
             "back_off_speed_mps",
             "back_off_accel_mps2",
             "pull_speed_mps",
+            "pull_fast_after_m",
+            "pull_fast_speed_mps",
+            "pull_fast_accel_mps2",
             "pull_accel_mps2",
             "push_speed_mps",
             "push_depth_m",
@@ -228,6 +251,8 @@ class SkillConfig:
                 raise JengaError(f"SkillConfig.{name} must be positive, got {value!r}")
         if not self.max_force_N > 0:
             raise JengaError(f"SkillConfig.max_force_N must be positive, got {self.max_force_N!r}")
+        if self.pull_fast_speed_mps < self.pull_speed_mps:
+            raise JengaError("SkillConfig: pull_fast_speed_mps must be >= pull_speed_mps")
         if self.hold_s < 0 or self.sample_every < 1 or self.pull_solver_iterations < 1:
             raise JengaError("SkillConfig: hold_s >= 0, sample_every >= 1, iterations >= 1")
 
@@ -504,10 +529,22 @@ class Robot:
         for _ in range(max(1, round(seconds / self.config.tick_s))):
             self._tick(monitor)
 
-    def _profile(self, length: float, speed: float, accel: float) -> np.ndarray:
-        """Arc length at each tick of a trapezoidal speed profile over ``length``."""
+    def _profile(
+        self,
+        length: float,
+        speed: float,
+        accel: float,
+        faster: tuple[float, float, float] | None = None,
+    ) -> np.ndarray:
+        """Arc length at each tick of a trapezoidal speed profile over ``length``.
+
+        ``faster`` is ``(from_m, speed, accel)``: past ``from_m`` the line speeds up to that
+        speed at that acceleration, and brakes at it, without stopping in between.
+        """
         if length < 1e-9:
             return np.array([length])
+        if faster is not None and faster[1] > speed and faster[0] < length:
+            return self._two_speed_profile(length, speed, accel, *faster)
         t_acc = speed / accel
         if accel * t_acc * t_acc > length:  # a triangle: never at full speed
             t_acc = math.sqrt(length / accel)
@@ -526,6 +563,31 @@ class Robot:
         )
         return np.minimum(s, length)
 
+    def _two_speed_profile(
+        self,
+        length: float,
+        speed: float,
+        accel: float,
+        from_m: float,
+        fast: float,
+        fast_accel: float,
+    ) -> np.ndarray:
+        # Integrated tick by tick: the target speed is ``speed`` up to ``from_m`` and ``fast``
+        # after it, reached at ``accel``, and the line brakes at ``accel`` to end at rest.
+        dt = self.config.tick_s
+        s, v, out = 0.0, 0.0, []
+        while s < length - 1e-12 and len(out) < 10**6:
+            a = accel if s < from_m else fast_accel
+            want = speed if s < from_m else fast
+            brake = math.sqrt(2.0 * a * max(length - s, 0.0))
+            want = min(want, brake)
+            v = min(v + a * dt, want) if v < want else max(v - a * dt, want)
+            # Creeping the last micrometres at a vanishing speed would take forever.
+            v = max(v, a * dt)
+            s = min(s + v * dt, length)
+            out.append(s)
+        return np.asarray(out)
+
     def move_line(
         self,
         target_m: Sequence[float],
@@ -535,6 +597,7 @@ class Robot:
         accel_mps2: float | None = None,
         monitor: Callable[[], None] | None = None,
         hold_line: bool = False,
+        faster: tuple[float, float, float] | None = None,
     ) -> None:
         """Move the TCP along the straight line to ``target_m``.
 
@@ -558,6 +621,9 @@ class Robot:
         corrected target the arm cannot reach (the line's edge of reach) falls back to the
         line's own. The correction stays in the targets after the move (:meth:`tcp`): the
         next move starts where this one was held, not 0.15 mm beside it.
+
+        ``faster`` is ``(from_m, speed_mps, accel_mps2)``: the line speeds up once ``from_m``
+        along it.
         """
         cfg, arm = self.config, self.arm
         start = self.tcp()
@@ -569,8 +635,9 @@ class Robot:
         accel = cfg.free_accel_mps2 if accel_mps2 is None else accel_mps2
         prev = kinematics.inverse(start, arm.config, approach_rad=a0[0], roll_rad=a0[1])
 
-        def solve(speed: float, accel: float):
-            s = self._profile(length, speed, accel)
+        def solve(speed: float, accel: float, slow: float = 1.0):
+            fast = None if faster is None else (faster[0], faster[1] / slow, faster[2] / slow**2)
+            s = self._profile(length, speed, accel, fast)
             frac = s / length if length > 1e-12 else np.ones_like(s)
             attitudes = a0 + np.outer(frac, a1 - a0)
             path = [
@@ -588,7 +655,7 @@ class Robot:
         need = float((steps / np.asarray(arm.config.max_speed_radps)).max(initial=0.0))
         if need > _SERVO_SPEED_SHARE:
             slow = need / _SERVO_SPEED_SHARE
-            s, attitudes, path = solve(speed_mps / slow, accel / slow**2)
+            s, attitudes, path = solve(speed_mps / slow, accel / slow**2, slow)
         offset = np.zeros(3)
         # The line held is the one through where the hand really is now: the servos leave it
         # off its target at rest too, and whatever it holds sits where it really is.
@@ -1072,7 +1139,7 @@ def _finish(
         w.reference[rec.name] = w.block_pose(rec.name)
         own = (rec.name,)
     if not collapsed and robot.config.hold_s > 0:
-        verdict = w.watch(robot.config.hold_s, stop_at_rest=False, exclude=own)
+        verdict = w.watch(robot.config.hold_s, exclude=own)
         if verdict.collapsed:
             collapsed = True
             outcome, reason = "failed", f"the tower fell ({verdict.worst_block} moved)"
@@ -1426,7 +1493,7 @@ def _extract(
         arm.tare_wrist()
         if not push_first:
             arm.set_finger_collisions(False, except_bodies=[body])
-        robot.move_line(grasp, cfg.near_speed_mps, monitor=rec)
+        robot.move_line(grasp, cfg.grasp_speed_mps, monitor=rec)
         rec.phase("grip")
         # The pull keeps the gripper's attitude: the block keeps the tilt the tower gives it,
         # not the few thousandths of a degree the servos tilt the hand by as they track the
@@ -1453,6 +1520,11 @@ def _extract(
                     accel_mps2=cfg.pull_accel_mps2,
                     monitor=monitor,
                     hold_line=True,
+                    faster=(
+                        cfg.pull_fast_after_m,
+                        cfg.pull_fast_speed_mps,
+                        cfg.pull_fast_accel_mps2,
+                    ),
                 )
             finally:
                 # The peak counts while the block is still in the tower.
