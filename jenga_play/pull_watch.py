@@ -45,27 +45,22 @@ class PullWatchConfig:
     every_s : float
         Simulated time between two frames.
     width_px, height_px : int
-        Frame size. pybullet's TinyRenderer costs in proportion to the pixels whatever they
-        show (measured: 62, 27 and 15 ms at 320 x 240 with the scene, 320 x 240 with all of
-        it beyond the far plane, and 160 x 120): the frame is the top's square and a margin.
-        The top turned by the table's largest aligning angle (3.9 degrees off a quarter
-        turn) spans 174 of the 208 pixels, 7.8 mm to spare on each side.
+        Frame size (320 x 240 renders in about 30 ms without shadows).
     noise_sd : float
         Sensor noise (8-bit grey levels).
     fov_deg : float
         Vertical field of view. The camera looks down from 0.35 m above the top of a tower
-        three levels taller than now; at 13.89 degrees the top's 75 mm span about 162 of
-        the 208 rows (0.46 mm a pixel; the 16 degrees of the 240 rows this frame had before
-        it lost its empty sides). At the scene cameras' 40 degrees a pixel is 1.2 mm, and
-        TinyRenderer, which does not anti-alias, moves an edge in whole pixels: a top block
-        shifted 1.0 mm read 1.3 mm.
+        three levels taller than now; at 16 degrees the top's 75 mm span about 160 of the
+        240 rows (0.46 mm a pixel) with room around it for the top to move. At the scene
+        cameras' 40 degrees a pixel is 1.2 mm, and TinyRenderer, which does not
+        anti-alias, moves an edge in whole pixels: a top block shifted 1.0 mm read 1.3 mm.
     """
 
     every_s: float = 0.1
-    width_px: int = 208
-    height_px: int = 208
+    width_px: int = 320
+    height_px: int = 240
     noise_sd: float = 1.5
-    fov_deg: float = 13.89
+    fov_deg: float = 16.0
 
 
 def _camera(world: JengaWorld, config: PullWatchConfig):
