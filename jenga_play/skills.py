@@ -133,11 +133,16 @@ class SkillConfig:
     pull_fast_after_m, pull_fast_speed_mps, pull_fast_accel_mps2 : float
         Once the block has come ``pull_fast_after_m`` out at ``pull_speed_mps``, the rest of
         the pull speeds up to ``pull_fast_speed_mps`` at ``pull_fast_accel_mps2`` and brakes
-        at it (equal speeds keep one pace). In 19 games (``combined``, ``kimura2010``,
+        at it; the default keeps one pace. In 19 games (``combined``, ``kimura2010``,
         ``random``) all 660 force aborts came within 27 mm of the block's start (99 % within
-        12 mm), and 27 of 29 motion aborts within 34 mm (the other two: blocks that fell
-        out): the judgments are made early, and the slow rest of a side block's 85 mm was
-        a third of each extraction's pull.
+        12 mm) and 27 of 29 motion aborts within 34 mm (the other two: blocks that fell
+        out), so 6 cm/s after 35 mm cut a side extraction's simulated time from 10.5 to
+        8.9 s with the same outcomes, forces within 0.03 N and the other blocks' largest
+        displacement within 0.15 mm (seed 0: L3S2, L3S0, L8S2, L8S0, L10S1, L13S1). In
+        12 ``combined`` games at 6 cm/s, though, the overhead watch stopped three pulls in
+        the fast part (at 41-54 mm, by the simulator's truth with no block moved past
+        0.4 mm), which left the block hanging, and twice the next pull over it felled the
+        tower.
     pull_accel_mps2 : float
         Acceleration to and from the pull speed (and the centre push's). While the hand
         accelerates, the wrist reads more than the tower's friction on the block (its
@@ -203,7 +208,7 @@ class SkillConfig:
     back_off_accel_mps2: float = 0.5
     pull_speed_mps: float = 0.03
     pull_fast_after_m: float = 0.035
-    pull_fast_speed_mps: float = 0.06
+    pull_fast_speed_mps: float = 0.03
     pull_fast_accel_mps2: float = 0.2
     pull_accel_mps2: float = 0.05
     push_speed_mps: float = 0.02

@@ -93,28 +93,22 @@ def test_the_result_carries_the_contract_fields_and_the_profile(loose_side):
     assert np.median(r.jaw_force_N[pull].min(axis=1)) > 3.0
 
 
-def test_the_pull_speeds_up_only_once_the_block_is_well_out(loose_side):
+def test_the_pull_keeps_one_pace_and_a_faster_rest_is_a_setting(loose_side):
     robot, r = loose_side
     cfg = robot.config
     phases = {p: t for t, p in r.phases}
     pull = (r.times_s > phases["pull"]) & (r.times_s < phases["lift"])
     t, travel = r.times_s[pull], r.travel_m[pull]
     speed = np.gradient(travel, t)
-    # Where the force and motion judgments are made, the pull keeps its measured pace ...
-    assert speed[travel < cfg.pull_fast_after_m - 0.005].max() < cfg.pull_speed_mps * 1.15
-    # ... and the rest of the 80 mm goes at twice it.
-    assert speed[travel > cfg.pull_fast_after_m + 0.01].max() > cfg.pull_fast_speed_mps * 0.85
+    # The default pull keeps its measured pace over the whole 80 mm.
+    assert travel.max() > 0.075
+    assert speed.max() < cfg.pull_speed_mps * 1.15
     one = robot._profile(0.085, cfg.pull_speed_mps, cfg.pull_accel_mps2)
-    two = robot._profile(
-        0.085,
-        cfg.pull_speed_mps,
-        cfg.pull_accel_mps2,
-        (cfg.pull_fast_after_m, cfg.pull_fast_speed_mps, cfg.pull_fast_accel_mps2),
-    )
+    two = robot._profile(0.085, 0.03, 0.05, (0.035, 0.06, 0.2))
     assert two[-1] == pytest.approx(0.085) and np.all(np.diff(two) >= 0)
     step = np.diff(two, prepend=0.0) / cfg.tick_s
-    assert step.max() <= cfg.pull_fast_speed_mps + 1e-9
-    assert step[two < cfg.pull_fast_after_m].max() <= cfg.pull_speed_mps + 1e-9
+    assert step.max() <= 0.06 + 1e-9
+    assert step[two < 0.035].max() <= 0.03 + 1e-9
     # Hand-computed: one pace 0.6 + 2.23 + 0.6 s; two 0.6 s up to 3 cm/s, 0.87 s at it,
     # 0.15 s up to 6 cm/s, 0.57 s at it and 0.3 s braking (2.49 s; the ticks run ahead of
     # the integral by half a tick's speed step).
