@@ -139,10 +139,10 @@ class SkillConfig:
         out), so 6 cm/s after 35 mm cut a side extraction's simulated time from 10.5 to
         8.9 s with the same outcomes, forces within 0.03 N and the other blocks' largest
         displacement within 0.15 mm (seed 0: L3S2, L3S0, L8S2, L8S0, L10S1, L13S1). In
-        12 ``combined`` games at 6 cm/s, though, the overhead watch stopped three pulls in
-        the fast part (at 41-54 mm, by the simulator's truth with no block moved past
-        0.4 mm), which left the block hanging, and twice the next pull over it felled the
-        tower.
+        12 ``combined`` games at 6 cm/s, though, the overhead watch stopped four pulls in
+        the fast part (at 37-54 mm out, by the simulator's truth with no block moved past
+        0.4 mm; none of stop 24's games stopped one between 34 mm and a fall), which left
+        the block hanging, and twice the next pull over it felled the tower.
     pull_accel_mps2 : float
         Acceleration to and from the pull speed (and the centre push's). While the hand
         accelerates, the wrist reads more than the tower's friction on the block (its
