@@ -122,7 +122,10 @@ class SkillConfig:
         The jaws' last move in, from the pre-grasp point to around the block's end (open
         ``jaw_clearance_m`` wider than the block, touching nothing). Unlike the moves before
         it, the tower is not frozen (the jaws come within 2 mm of it): at the near speed this
-        was 0.72 s of physics in every attempt.
+        is 0.72 s of physics in every attempt. The default is the near speed: at 6 cm/s the
+        loose block of ``test_the_pull_force_is_mu_times_the_normal_load`` started its pull
+        at 1.30 x its mu N (1.18 x at 3 cm/s), the hand still settling from the faster stop
+        when the jaws closed, and a start that reads high is what the force judgment stops.
     back_off_speed_mps, back_off_accel_mps2 : float
         Out again with open, empty jaws (or the nail) after a stopped pull or push, after a
         push and after a placement, straight back along the approach (the jaws are
@@ -203,7 +206,7 @@ class SkillConfig:
     carry_speed_mps: float = 0.075
     carry_accel_mps2: float = 0.6
     near_speed_mps: float = 0.03
-    grasp_speed_mps: float = 0.06
+    grasp_speed_mps: float = 0.03
     back_off_speed_mps: float = 0.1
     back_off_accel_mps2: float = 0.5
     pull_speed_mps: float = 0.03
