@@ -68,8 +68,10 @@ class DragWatchConfig:
     every_s : float
         Simulated time between two frames.
     width_px, height_px : int
-        Frame size: the band of three levels and the face's width with 4.5-5 mm to spare
-        (a frame costs in proportion to its pixels: :class:`PullWatchConfig`).
+        Frame size: the band of three levels and the face's width with 4.1-4.8 mm to spare
+        (13-16 pixels). pybullet's TinyRenderer costs in proportion to the pixels whatever
+        they show (measured on the overhead camera: 62, 27 and 15 ms at 320 x 240 with the
+        scene, 320 x 240 with all of it beyond the far plane, and 160 x 120).
     noise_sd : float
         Sensor noise (8-bit grey levels).
     distance_m : float
