@@ -15,9 +15,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import cv2
 import numpy as np
 
 from jenga_vision.motion import MotionConfig, MotionMonitor, MotionResult, TowerRegion
+from jenga_vision.top_edges import EndProfiles, EndSampler, block_along_mm, end_profiles, pooled
 from render.appearance import apply_sensor
 from render.camera import make_camera, overhead_camera_config
 from render.physics_client import pybullet
@@ -34,6 +36,19 @@ _MIN_BLOCK_TRACKS = 5
 #: block of a lower level sliding out, measured reading 0.4 mm for a still top), and more of
 #: them, since the blocks' grain has few corners.
 _TOP_MOTION = MotionConfig(inset_px=8, max_features=150)
+
+#: An end whose reference profile steps by less than this (grey levels per mm) shows no edge
+#: (a slot of the top level without its block, an end the hand hides). Measured: 45-77 for
+#: the ends of a textured 18-level game's top at 0.46 mm a pixel.
+_MIN_END_CONTRAST = 15.0
+
+#: Fewer pixel phases than this on an end's edge (:attr:`EndSampler.phases`) and its
+#: average still moves in steps too coarse to read the top's movement along its blocks.
+_MIN_END_PHASES = 4.0
+
+#: The end profiles' lines stay this far inside a block's side (the seams, 2.5 mm wide
+#: aliased lines, stay out of them).
+_END_LINE_HALF_WIDTH_MM = 9.0
 
 
 @dataclass(frozen=True)
@@ -216,6 +231,8 @@ class PullWatch(_TopWatch):
         # Each top block's reading across its length (mm), and what re-selections carried.
         self._block_last_mm = np.zeros(3)
         self._block_carry_mm = np.zeros(3)
+        self._ends: EndSampler | None = None
+        self._ends_ref: EndProfiles | None = None
 
     def _start(self) -> None:
         # The skill turns the table to bring the block to the arm after the watch is made:
@@ -228,11 +245,26 @@ class PullWatch(_TopWatch):
         )
         self.monitor = MotionMonitor(self.region, self.motion_config or _TOP_MOTION)
         self._top_level = max(self.world.levels - 1, 0)
+        spec = self.world.spec
+        self._ends = EndSampler.for_top(
+            self.region,
+            along_axis=self._along_axis,
+            half_length_mm=spec.block_length_m * 500.0,
+            block_centres_mm=[spec.slot_offset_m(s) * 1000.0 for s in range(3)],
+            block_half_width_mm=_END_LINE_HALF_WIDTH_MM,
+        )
+        self._ends_ref = None
+
+    @property
+    def _along_axis(self) -> int:
+        """The top plane's axis along the top blocks (even levels lie along the tower's y)."""
+        return 1 if self._top_level % 2 == 0 else 0
 
     def _forget(self) -> None:
         self.region, self.monitor = None, None
         self._block_last_mm = np.zeros(3)
         self._block_carry_mm = np.zeros(3)
+        self._ends, self._ends_ref = None, None
 
     def _measure(self) -> float | None:
         if self.monitor is None:
@@ -240,12 +272,46 @@ class PullWatch(_TopWatch):
         image = render_top(self.world, self.camera, rng=self.rng, noise_sd=self.config.noise_sd)
         result = self.monitor.update(image)
         self.last, self.last_image = result, image
+        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32)
+        sigma = self.monitor.config.smooth_sigma_px
+        if sigma > 0:
+            gray = cv2.GaussianBlur(gray, (0, 0), sigma)
+        ends = end_profiles(gray, self._ends)
+        if self._ends_ref is None:
+            self._ends_ref = ends
         if result.movement_mm is None:
             if result.reselected:
                 # A lost frame that re-selected: the blocks' last readings carry over.
                 self._block_carry_mm = self._block_last_mm.copy()
             return None
-        return max(float(result.movement_mm), self._block_motion_mm(result))
+        return max(self._top_motion_mm(result, ends), self._block_motion_mm(result))
+
+    def _top_motion_mm(self, result: MotionResult, ends: EndProfiles) -> float:
+        """The whole top's movement: across its blocks from the tracks, along from the ends.
+
+        The tracks' median (the monitor's dominant motion) holds across the blocks. Along
+        them a slanted top's tracks slide with the seams' staircase
+        (:mod:`jenga_vision.top_edges`), and the ends' edges, averaged over their lines,
+        read it instead (the two ends' profiles over every block whose end shows an edge).
+        A top square on the pixel grid has no staircase to slide on, and its ends move in
+        whole pixels (0.46 mm: a 0.12 mm shift read 0 or 0.46 mm); there, and where no end
+        shows an edge, the tracks' along stays.
+        """
+        disp = np.asarray(result.displacement_mm, float)
+        a = self._along_axis
+        if np.min(self._ends.phases) < _MIN_END_PHASES:
+            return float(np.hypot(*disp))
+        clear = self._ends_ref.contrast >= _MIN_END_CONTRAST
+        step = self._ends.step_mm
+        along = block_along_mm(
+            pooled(self._ends_ref, clear, step_mm=step),
+            pooled(ends, clear, step_mm=step),
+            step_mm=step,
+            min_contrast_per_mm=_MIN_END_CONTRAST,
+        )[0]
+        if not np.isfinite(along):
+            return float(np.hypot(*disp))
+        return float(np.hypot(disp[1 - a], along))
 
     def _block_motion_mm(self, result: MotionResult) -> float:
         """How far the most moved block of the top level went across its length (mm).

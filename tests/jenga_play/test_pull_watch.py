@@ -10,11 +10,13 @@ import math
 import numpy as np
 import pytest
 
+from jenga_play.perception import PerceptionConfig
 from jenga_play.pull_watch import PullWatch
 from jenga_play.skills import Robot
 from jenga_vision.tower import TowerSpec
 from render.appearance import draw_look
 from render.frames import apply_look
+from render.world import PhysicsConfig
 
 
 @pytest.fixture(scope="module")
@@ -83,6 +85,61 @@ def test_a_shifted_top_reads_its_shift(robot, names, delta_mm, expected_mm, tole
             watch, robot, 5, move=lambda: _shift(robot, names, np.asarray(delta_mm) / 1000)
         )
     finally:
+        for n, (pos, orn) in saved.items():
+            w.client.resetBasePositionAndOrientation(w.block_ids[n], pos.tolist(), orn)
+    assert readings == pytest.approx([expected_mm] * len(readings), abs=tolerance_mm)
+
+
+@pytest.fixture(scope="module")
+def game_robot():
+    """A game's tower: 18 dispersed levels, in the look the game's perception gives it."""
+    r = Robot.build(
+        TowerSpec(levels=18), seed=2, visual=True, settle_s=0.5,
+        physics=PhysicsConfig(solver_iterations=100),
+    )  # fmt: skip
+    appearance = PerceptionConfig().appearance
+    look = draw_look(np.random.default_rng(2), len(r.world.block_ids), appearance)
+    apply_look(r.world, look)
+    yield r
+    r.close()
+
+
+# Level 17 lies along x: a shift along y is across its blocks.
+_ACROSS, _ALONG = (0, 0.12e-3, 0), (1.2e-3, 0, 0)
+
+
+@pytest.mark.parametrize(
+    ("angle_deg", "delta_m", "expected_mm", "tolerance_mm"),
+    [
+        (-5.0, _ACROSS, 0.12, 0.06),
+        (-4.0, _ACROSS, 0.12, 0.06),
+        (5.0, _ACROSS, 0.12, 0.06),
+        (6.0, _ACROSS, 0.12, 0.06),
+        # Along, the end the top leaves uncovers a sliver of the level below (the camera
+        # looks 1 degree off the vertical): that end reads 0.8-0.9 mm, the other 1.2.
+        (-4.0, _ALONG, 1.2, 0.25),
+        (5.0, _ALONG, 1.2, 0.25),
+    ],
+)
+def test_a_slanted_top_reads_its_shift(game_robot, angle_deg, delta_m, expected_mm, tolerance_mm):
+    """A side pull turns the table some 4 degrees: the top's seams slant off the pixel grid.
+
+    Their staircase steps slide along them by the across motion over the slope, and tracks
+    there read a motion along the blocks that is not there (the tracks' median read 0.29-0.42
+    mm here; in a game, 1.7 mm for a top that moved 0.12 mm); the ends read the along motion.
+    """
+    robot = game_robot
+    w = robot.world
+    names = ["L17S0", "L17S1", "L17S2"]
+    saved = {n: w.block_pose(n) for n in names}
+    start = robot.turntable.angle_rad()
+    robot.turn_to(start + math.radians(angle_deg))
+    robot.world.settle(0.1)
+    watch = PullWatch(w, 5.0, rng=np.random.default_rng(3))
+    try:
+        readings = _frames(watch, robot, 3, move=lambda: _shift(robot, names, delta_m))
+    finally:
+        robot.turn_to(start)
         for n, (pos, orn) in saved.items():
             w.client.resetBasePositionAndOrientation(w.block_ids[n], pos.tolist(), orn)
     assert readings == pytest.approx([expected_mm] * len(readings), abs=tolerance_mm)
