@@ -66,6 +66,10 @@ _PROFILE_POINTS = 80
 # An aborted pull that moved its block this far has left it out of its slot: the camera may
 # read it as a hole from then on (Wang et al.'s blocks pre-pulled 5 mm already read wrong).
 _LEFT_OUT_M = 0.003
+# Left out this far, a block no longer holds up the level above over its inner end: its
+# level-mates are not pulled (see Game._hanging_beside); this far, nor the level above.
+_HANGING_LEVEL_M = 0.025
+_HANGING_ABOVE_M = 0.0375
 
 
 @dataclass(frozen=True)
@@ -715,6 +719,31 @@ class Game:
         lv = parse_block_name(name)[0]
         self._level_attempts[lv] = self._level_attempts.get(lv, 0) + 1
 
+    def _hanging_beside(self, name: str) -> str | None:
+        """A block the robot left hanging far out that ``name``'s pull would leave unsupported.
+
+        A block left ``d`` out of its slot no longer lies under what crosses its inner end:
+        from ``_HANGING_LEVEL_M`` out, a block of the level above rests on only the two
+        level-mates, and pulling either (one is all that holds that end) felled a tower
+        (``combined`` seed 0: L24S0 left 27 mm out by the side camera's abort, then L24S2);
+        from ``_HANGING_ABOVE_M`` out, half of it is out from under the level above, and
+        pulling a block over it dragged it out (twice, L17S2 over L16S2 left 54 mm out). Over
+        33 ``combined`` games of stops 24-26, such pulls gave 5 extractions, 8 aborts and 4
+        of the games' falls; pulls of level-mates of blocks left less far out, and of blocks
+        above them, 189 with no fall. A block out by its length has left the tower.
+        """
+        level, _ = parse_block_name(name)
+        length_m = self.robot.world.spec.block_length_m
+        for other, out_m in self._left_out.items():
+            if other == name or out_m >= length_m:
+                continue
+            lv = parse_block_name(other)[0]
+            if (lv == level and out_m >= _HANGING_LEVEL_M) or (
+                lv == level - 1 and out_m >= _HANGING_ABOVE_M
+            ):
+                return other
+        return None
+
     def _still_blocked(self, name: str) -> bool:
         """Whether ``name`` was found blocked and nothing in its level has moved since."""
         seen = self._blocked.get(name)
@@ -814,7 +843,9 @@ class Game:
             choices = [
                 c
                 for c in self.strategy.choices(view, self.rng)
-                if c.name not in skip and not self._still_blocked(c.name)
+                if c.name not in skip
+                and not self._still_blocked(c.name)
+                and self._hanging_beside(c.name) is None
             ]
             if not choices:
                 if rounds < cfg.max_rounds and self.strategy.next_round():

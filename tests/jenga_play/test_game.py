@@ -263,7 +263,8 @@ def test_a_block_the_robot_left_pulled_out_stays_a_block_whatever_a_look_says():
 
 def test_an_aborted_pull_that_leaves_its_block_out_is_remembered(monkeypatch):
     """The hand lets a block go 27 mm out of its slot: the robot keeps it as a block, records
-    how far out it is, does not pull it again, and forgets it once the block is gone."""
+    how far out it is, does not pull it or its level-mates again, and forgets it once the
+    block is gone."""
     from jenga_play import skills as game_skills
 
     config = GameConfig(levels=6, perception="truth", max_turns=1)
@@ -295,12 +296,28 @@ def test_an_aborted_pull_that_leaves_its_block_out_is_remembered(monkeypatch):
         assert outcome == "aborted_force"
         assert game._left_out["L2S0"] == pytest.approx(0.027, abs=0.002)
         assert records[-1]["left_out_mm"] == pytest.approx(27.0, abs=2.0)
-        # It is not pulled again: a turn offered it and the next block goes to L3S0 only.
+        # It is not pulled again, nor its level-mates (it no longer holds up the level
+        # above over its inner end): a turn offered them and the next block goes to L3S0.
         game.strategy = _Scripted(
-            [Choice("L2S0", max_force_N=1e-6), Choice("L3S0", max_force_N=1e-6)]
+            [
+                Choice("L2S0", max_force_N=1e-6),
+                Choice("L2S2", max_force_N=1e-6),
+                Choice("L2S1", max_force_N=1e-6),
+                Choice("L3S0", max_force_N=1e-6),
+            ]
         )
         game.robot_turn()
         assert [r["block"] for r in records] == ["L2S0", "L3S0"]
+        # The level above waits only for a block out by half its length or more, and a block
+        # out by all of it has left the tower (L3S0 went 27 mm out too: forgotten here).
+        game._left_out.pop("L3S0")
+        assert game._hanging_beside("L3S1") is None
+        for out_m, expected in ((0.02, None), (0.04, "L2S0"), (0.08, None)):
+            game._left_out["L2S0"] = out_m
+            assert game._hanging_beside("L3S1") == expected
+        game._left_out["L2S0"] = 0.02
+        assert game._hanging_beside("L2S2") is None
+        game._left_out["L2S0"] = 0.027
         game._own_move("L2S0")
         assert "L2S0" not in game._left_out
     finally:
