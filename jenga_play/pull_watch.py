@@ -5,7 +5,9 @@ same with pixels only: every ``every_s`` of the pull the overhead camera (which 
 at the side of the tower, does not hide) renders the tower's top, and
 :class:`jenga_vision.motion.MotionMonitor` (Shi-Tomasi features, pyramidal Lucas-Kanade flow)
 measures how far the top has moved since the pull began, in millimetres on the top's plane.
-Above the choice's threshold the pull is aborted.
+Across the top blocks that is the tracks' reading; along them, where tracks slide with the
+blocks' grain and seams, it is the top's end edges' (:mod:`jenga_vision.top_edges`). Above the
+choice's threshold the pull is aborted.
 
 The top square's corners come from the camera's calibration and the turntable's angle (what a
 real rig knows), not from the simulator's block poses.

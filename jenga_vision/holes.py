@@ -494,9 +494,13 @@ def _build_layout(
 
 def _sums(keys: np.ndarray, values: np.ndarray, n_keys: int) -> np.ndarray:
     """Per-key sums of the columns of ``values``, shape (n_keys, columns)."""
-    c = values.shape[1]
-    idx = (keys[:, None] * c + np.arange(c)).ravel()
-    return np.bincount(idx, weights=values.ravel(), minlength=n_keys * c).reshape(n_keys, c)
+    # One bincount per column: the same sums, in the same order, as one over interleaved
+    # keys, without building the interleaved index (a third of a frame's hole evidence went
+    # into these sums).
+    out = np.empty((n_keys, values.shape[1]))
+    for j in range(values.shape[1]):
+        out[:, j] = np.bincount(keys, weights=values[:, j], minlength=n_keys)
+    return out
 
 
 def _group_median(groups: np.ndarray, values: np.ndarray, n_groups: int) -> np.ndarray:
@@ -589,7 +593,8 @@ def hole_evidence(
             )
     cnt_c = np.bincount(owner, minlength=n).astype(np.float64)
     sum_c = _sums(owner, col, n)
-    sq_c = np.bincount(owner, weights=(col * col).sum(axis=1), minlength=n)
+    col_sq = (col * col).sum(axis=1)
+    sq_c = np.bincount(owner, weights=col_sq, minlength=n)
     albedo = sum_c / np.maximum(cnt_c, 1)[:, None]
 
     # Regions: dense (cell, label) table; small regions join their cell's largest region.
@@ -603,7 +608,7 @@ def hole_evidence(
     merged = np.where(small, owner * n_lab + dominant[owner], key)
     cnt_m = np.bincount(merged, minlength=n * n_lab).astype(np.float64)
     sum_m = _sums(merged, col, n * n_lab)
-    sq_m = np.bincount(merged, weights=(col * col).sum(axis=1), minlength=n * n_lab)
+    sq_m = np.bincount(merged, weights=col_sq, minlength=n * n_lab)
     within_m = sq_m - (sum_m * sum_m).sum(axis=1) / np.maximum(cnt_m, 1)
     within = within_m.reshape(n, n_lab).sum(axis=1)
     total = sq_c - (sum_c * sum_c).sum(axis=1) / np.maximum(cnt_c, 1)
