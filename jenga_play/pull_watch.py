@@ -233,7 +233,10 @@ class PullWatch(_TopWatch):
         # Each top block's reading across its length (mm), and what re-selections carried.
         self._block_last_mm = np.zeros(3)
         self._block_carry_mm = np.zeros(3)
+        # The end sampler (None where the top lies on the pixel grid: the tracks read along
+        # it there), which ends of the reference show an edge, and their pooled reference.
         self._ends: EndSampler | None = None
+        self._ends_clear: np.ndarray | None = None
         self._ends_ref: EndProfiles | None = None
 
     def _start(self) -> None:
@@ -248,14 +251,15 @@ class PullWatch(_TopWatch):
         self.monitor = MotionMonitor(self.region, self.motion_config or _TOP_MOTION)
         self._top_level = max(self.world.levels - 1, 0)
         spec = self.world.spec
-        self._ends = EndSampler.for_top(
+        ends = EndSampler.for_top(
             self.region,
             along_axis=self._along_axis,
             half_length_mm=spec.block_length_m * 500.0,
             block_centres_mm=[spec.slot_offset_m(s) * 1000.0 for s in range(3)],
             block_half_width_mm=_END_LINE_HALF_WIDTH_MM,
         )
-        self._ends_ref = None
+        self._ends = ends if np.min(ends.phases) >= _MIN_END_PHASES else None
+        self._ends_clear, self._ends_ref = None, None
 
     @property
     def _along_axis(self) -> int:
@@ -266,7 +270,7 @@ class PullWatch(_TopWatch):
         self.region, self.monitor = None, None
         self._block_last_mm = np.zeros(3)
         self._block_carry_mm = np.zeros(3)
-        self._ends, self._ends_ref = None, None
+        self._ends, self._ends_clear, self._ends_ref = None, None, None
 
     def _measure(self) -> float | None:
         if self.monitor is None:
@@ -274,13 +278,7 @@ class PullWatch(_TopWatch):
         image = render_top(self.world, self.camera, rng=self.rng, noise_sd=self.config.noise_sd)
         result = self.monitor.update(image)
         self.last, self.last_image = result, image
-        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32)
-        sigma = self.monitor.config.smooth_sigma_px
-        if sigma > 0:
-            gray = cv2.GaussianBlur(gray, (0, 0), sigma)
-        ends = end_profiles(gray, self._ends)
-        if self._ends_ref is None:
-            self._ends_ref = ends
+        ends = self._pooled_ends(image) if self._ends is not None else None
         if result.movement_mm is None:
             if result.reselected:
                 # A lost frame that re-selected: the blocks' last readings carry over.
@@ -288,7 +286,25 @@ class PullWatch(_TopWatch):
             return None
         return max(self._top_motion_mm(result, ends), self._block_motion_mm(result))
 
-    def _top_motion_mm(self, result: MotionResult, ends: EndProfiles) -> float:
+    def _pooled_ends(self, image: np.ndarray) -> EndProfiles:
+        """A frame's end profiles, pooled over the ends the reference shows an edge at.
+
+        The first frame is the reference: its profiles are kept, and which of its ends show
+        an edge decides the pooling of every later frame.
+        """
+        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY).astype(np.float32)
+        sigma = self.monitor.config.smooth_sigma_px
+        if sigma > 0:
+            gray = cv2.GaussianBlur(gray, (0, 0), sigma)
+        ends = end_profiles(gray, self._ends)
+        if self._ends_clear is None:
+            self._ends_clear = ends.contrast >= _MIN_END_CONTRAST
+        pooled_ends = pooled(ends, self._ends_clear, step_mm=self._ends.step_mm)
+        if self._ends_ref is None:
+            self._ends_ref = pooled_ends
+        return pooled_ends
+
+    def _top_motion_mm(self, result: MotionResult, ends: EndProfiles | None) -> float:
         """The whole top's movement: across its blocks from the tracks, along from the ends.
 
         The tracks' median (the monitor's dominant motion) holds across the blocks. Along
@@ -300,20 +316,14 @@ class PullWatch(_TopWatch):
         shows an edge, the tracks' along stays.
         """
         disp = np.asarray(result.displacement_mm, float)
-        a = self._along_axis
-        if np.min(self._ends.phases) < _MIN_END_PHASES:
+        if ends is None:
             return float(np.hypot(*disp))
-        clear = self._ends_ref.contrast >= _MIN_END_CONTRAST
-        step = self._ends.step_mm
         along = block_along_mm(
-            pooled(self._ends_ref, clear, step_mm=step),
-            pooled(ends, clear, step_mm=step),
-            step_mm=step,
-            min_contrast_per_mm=_MIN_END_CONTRAST,
+            self._ends_ref, ends, step_mm=self._ends.step_mm, min_contrast_per_mm=_MIN_END_CONTRAST
         )[0]
         if not np.isfinite(along):
             return float(np.hypot(*disp))
-        return float(np.hypot(disp[1 - a], along))
+        return float(np.hypot(disp[1 - self._along_axis], along))
 
     def _block_motion_mm(self, result: MotionResult) -> float:
         """How far the most moved block of the top level went across its length (mm).

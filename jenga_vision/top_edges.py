@@ -157,8 +157,12 @@ def end_profiles(gray: np.ndarray, sampler: EndSampler) -> EndProfiles:
         cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE,
     )  # fmt: skip
     values = flat.reshape(mx.shape).mean(axis=2, dtype=np.float64)
-    contrast = np.abs(np.diff(values, axis=-1)).max(axis=-1) / sampler.step_mm
-    return EndProfiles(values, contrast)
+    return EndProfiles(values, _contrast(values, sampler.step_mm))
+
+
+def _contrast(values: np.ndarray, step_mm: float) -> np.ndarray:
+    """A profile's largest grey-level step per mm, over its last axis."""
+    return np.abs(np.diff(values, axis=-1)).max(axis=-1) / step_mm
 
 
 def profile_shift_mm(
@@ -257,5 +261,5 @@ def pooled(profiles: EndProfiles, clear: np.ndarray, *, step_mm: float) -> EndPr
     for end in range(2):
         if np.any(clear[end]):
             out[end, 0] = v[end, clear[end]].mean(axis=0)
-            contrast[end, 0] = np.abs(np.diff(out[end, 0])).max() / step_mm
+            contrast[end, 0] = _contrast(out[end, 0], step_mm)
     return EndProfiles(out, contrast)
