@@ -180,6 +180,9 @@ class SkillConfig:
         of overlap.
     place_side_gap_m : float
         Extra lateral clearance a side block is placed with (the tower's own is 0.1 mm).
+    lower_slow_m : float
+        Height over its slot from which a carried block is lowered at the touch-down speed
+        (half the push speed) until the wrist feels it rest; above it, at the near speed.
     grip_timeout_s : float
         How long the jaws may take to open, close or reach the grip force.
     hold_s : float
@@ -211,7 +214,7 @@ class SkillConfig:
     back_off_accel_mps2: float = 0.5
     pull_speed_mps: float = 0.03
     pull_fast_after_m: float = 0.035
-    pull_fast_speed_mps: float = 0.03
+    pull_fast_speed_mps: float = 0.06
     pull_fast_accel_mps2: float = 0.2
     pull_accel_mps2: float = 0.05
     push_speed_mps: float = 0.02
@@ -223,6 +226,7 @@ class SkillConfig:
     lift_m: float = 0.004
     push_depth_m: float = 0.020
     place_side_gap_m: float = 0.0003
+    lower_slow_m: float = 0.004
     grip_timeout_s: float = 1.0
     hold_s: float = 0.5
     pull_solver_iterations: int = 100
@@ -249,6 +253,7 @@ class SkillConfig:
             "pull_accel_mps2",
             "push_speed_mps",
             "push_depth_m",
+            "lower_slow_m",
             "keepout_radius_m",
             "grip_timeout_s",
             "others_fail_m",
@@ -1881,6 +1886,16 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
             )
         arm.set_finger_collisions(False, except_bodies=[body])
         rec.phase("lower")
+        # Down at the near speed to ``lower_slow_m`` over the slot, the tower frozen (it
+        # thaws if anything comes within 2 mm): a side slot's carry passes over its new
+        # level's centre block, 21 mm above the slot, which took 2.1 s of live physics at the
+        # touch-down speed.
+        above = tcp_at + np.array([0.0, 0.0, cfg.lower_slow_m])
+        if robot.tcp()[2] > above[2] + 0.001:
+            with w.left_alone():
+                robot.move_line(
+                    above, cfg.near_speed_mps, accel_mps2=cfg.carry_accel_mps2, monitor=rec
+                )
         robot.hold_still(0.1, monitor=rec)
         arm.tare_wrist()
         weight = dims.mass_kg * w.physics.gravity_mps2

@@ -93,16 +93,21 @@ def test_the_result_carries_the_contract_fields_and_the_profile(loose_side):
     assert np.median(r.jaw_force_N[pull].min(axis=1)) > 3.0
 
 
-def test_the_pull_keeps_one_pace_and_a_faster_rest_is_a_setting(loose_side):
+def test_the_pull_keeps_its_pace_where_aborts_come_and_speeds_up_after(loose_side):
     robot, r = loose_side
     cfg = robot.config
     phases = {p: t for t, p in r.phases}
     pull = (r.times_s > phases["pull"]) & (r.times_s < phases["lift"])
     t, travel = r.times_s[pull], r.travel_m[pull]
     speed = np.gradient(travel, t)
-    # The default pull keeps its measured pace over the whole 80 mm.
     assert travel.max() > 0.075
-    assert speed.max() < cfg.pull_speed_mps * 1.15
+    # The measured pace over the first 35 mm (where every force abort of 19 games came),
+    # twice it over the rest of the 80 mm.
+    assert cfg.pull_fast_speed_mps == pytest.approx(2 * cfg.pull_speed_mps)
+    slow = travel < cfg.pull_fast_after_m - 0.002
+    assert speed[slow].max() < cfg.pull_speed_mps * 1.15
+    assert speed.max() > cfg.pull_speed_mps * 1.5
+    assert speed.max() < cfg.pull_fast_speed_mps * 1.15
     one = robot._profile(0.085, cfg.pull_speed_mps, cfg.pull_accel_mps2)
     two = robot._profile(0.085, 0.03, 0.05, (0.035, 0.06, 0.2))
     assert two[-1] == pytest.approx(0.085) and np.all(np.diff(two) >= 0)
@@ -304,6 +309,12 @@ def test_placing_a_level_on_top_aligns_each_block_within_a_millimetre_and_a_degr
             assert r.alignment["error_mm"] < 1.0  # measured 0.06-0.39 mm
             assert r.alignment["yaw_deg"] < 1.0  # measured 0.08-0.14 deg
             assert r.others_max_displacement_m < 0.001
+            # A side block is carried over its level's centre, 21 mm above its slot, and
+            # comes down fast to 4 mm over it: 1.20 s of lowering (at the touch-down speed
+            # all the way, 2.27 s).
+            starts = [t for t, _ in r.phases]
+            took = dict(zip([p for _, p in r.phases], np.diff([*starts, r.times_s[-1]])))
+            assert took["lower"] < 1.5
         assert skills.next_place_slot(robot.world) == (5, 1)
         verdict = robot.world.watch(0.5)
         assert not verdict.collapsed
