@@ -136,7 +136,7 @@ class SkillConfig:
     pull_fast_after_m, pull_fast_speed_mps, pull_fast_accel_mps2 : float
         Once the block has come ``pull_fast_after_m`` out at ``pull_speed_mps``, the rest of
         the pull speeds up to ``pull_fast_speed_mps`` at ``pull_fast_accel_mps2`` and brakes
-        at it; the default keeps one pace. In 19 games (``combined``, ``kimura2010``,
+        at it. In 19 games (``combined``, ``kimura2010``,
         ``random``) all 660 force aborts came within 27 mm of the block's start (99 % within
         12 mm) and 27 of 29 motion aborts within 34 mm (the other two: blocks that fell
         out), so 6 cm/s after 35 mm cut a side extraction's simulated time from 10.5 to
@@ -145,7 +145,11 @@ class SkillConfig:
         12 ``combined`` games at 6 cm/s, though, the overhead watch stopped four pulls in
         the fast part (at 37-54 mm out, by the simulator's truth with no block moved past
         0.4 mm; none of stop 24's games stopped one between 34 mm and a fall), which left
-        the block hanging, and twice the next pull over it felled the tower.
+        the block hanging, and twice the next pull over it felled the tower; the pull kept
+        one pace until the watch read the top's ends (stop 26 mended those false alarms).
+        On seed 1's fresh tower at 6 cm/s: L5S2, L9S2, L15S0 0.9 s less simulated time,
+        centres L1S1, L3S1 0.55 s less, peak forces within 0.003 N, the others' largest
+        displacement the same to 1 um, the watches' readings within 0.04 mm.
     pull_accel_mps2 : float
         Acceleration to and from the pull speed (and the centre push's). While the hand
         accelerates, the wrist reads more than the tower's friction on the block (its

@@ -527,6 +527,12 @@ class Combined(_ForceJudgment):
         stopped block again (with Kimura et al.'s 1.2x rungs, four games on seeds 0-3 spent
         144 of their 526 attempts on blocks already felt tight, and 3 of those came out),
         and a block that comes out under a rung of the ladder comes out under its top.
+    final_scale : float
+        When no candidate is left at ``max_scale``, one last round at this scale (>=
+        ``max_scale``; equal turns it off). A game with no candidate left is over (a
+        ``kimura2010`` trial keeps the blocks it has, a ``versus`` game is lost), so pulling
+        harder then can only add blocks. 1.0 is the force of a block carrying a third of
+        the load above it.
     reference : {"full_level", "model"}
         What the scale multiplies. ``"model"`` is the model's ``f_pull``; ``"full_level"``
         (the default) is the larger of it and the block's pull force were its level full
@@ -550,6 +556,7 @@ class Combined(_ForceJudgment):
     floor_factor: float = 3.0
     raise_factor: float = 2.2
     max_scale: float = 0.75
+    final_scale: float = 1.0
     motion_mm: float = 1.5
     drag_mm: float = 1.0
     reference: str = "full_level"
@@ -559,6 +566,10 @@ class Combined(_ForceJudgment):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if not self.final_scale >= self.max_scale:
+            raise JengaError(
+                f"Combined.final_scale ({self.final_scale}) must be >= max_scale ({self.max_scale})"
+            )
         if self.reference not in ("full_level", "model"):
             raise JengaError(
                 f"Combined.reference must be 'full_level' or 'model', got {self.reference!r}"
@@ -574,6 +585,15 @@ class Combined(_ForceJudgment):
         """
         below_top = self.scale < self.max_scale
         return _known_tight(self.felt_tight, name, threshold_N, view, any_hold=below_top)
+
+    def next_round(self) -> bool:
+        """The ladder up to ``max_scale``, then one last round at ``final_scale``."""
+        if super().next_round():
+            return True
+        if self.scale < self.final_scale - 1e-9:
+            self.scale = self.final_scale
+            return True
+        return False
 
     def _prior(self, name: str) -> int:
         """0: known or inferred loose, 1: no evidence, 2: inferred tight, 3: felt tight."""

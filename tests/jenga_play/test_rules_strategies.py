@@ -231,9 +231,25 @@ def test_combined_does_not_probe_a_tight_block_again_until_its_hold_or_threshold
     assert again[first.name].max_force_N == pytest.approx(
         first.max_force_N * s.max_scale / s.threshold_scale
     )
+    # With nothing left there, one last round at the final scale (a third of the load above
+    # a block), and no further.
+    assert s.next_round()
+    assert s.scale == pytest.approx(s.final_scale) and s.final_scale > s.max_scale
+    again = {c.name: c for c in s.choices(view, rng)}
+    assert again[first.name].max_force_N == pytest.approx(
+        first.max_force_N * s.final_scale / s.threshold_scale
+    )
     assert not s.next_round()
     s.record(first, "extracted", movement_mm=0.1, peak_force_N=0.1)
     assert s.felt_tight == {} and s.scale == pytest.approx(s.threshold_scale)
+
+
+def test_combineds_last_round_is_a_setting_and_never_below_the_top_of_its_ladder():
+    s = Combined(final_scale=0.75)
+    assert s.next_round() and s.scale == pytest.approx(0.75)
+    assert not s.next_round()
+    with pytest.raises(JengaError, match="final_scale"):
+        Combined(final_scale=0.5)
 
 
 def test_combined_scales_a_side_beside_its_centre_from_the_full_level_force():
