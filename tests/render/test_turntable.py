@@ -79,9 +79,14 @@ def test_a_turn_with_nothing_near_the_tower_runs_the_clock_but_not_the_physics()
         assert not steps
         assert world.time_s - t0 == pytest.approx(len(angles) * table.config.tick_s, abs=1e-6)
         assert _tower_frame_motion(world, table, before) < 1e-7  # float rounding only
-        # The settle after it is physics again.
+        # The settle after it is physics again, for the table (and an arm): the tower, block
+        # for block as before the turn, stays frozen through it and is thawed after (left
+        # live, eight turns of an 18-level tower cost 2.86 s of wall time, frozen 0.92 s).
+        frozen_before = world.frozen_s
         table.turn_to(0.0, settle_s=0.1)
         assert len(steps) == round(0.1 / world.physics.time_step_s)
+        assert world.frozen_s - frozen_before == pytest.approx(0.1, abs=1e-6)
+        assert not world.frozen
     finally:
         world.close()
 
