@@ -257,25 +257,22 @@ class Turntable:
         if rigid:
             end = float(angles[-1]) if not stopped else self.angle_rad()
             self._place_rigidly(carried, end, 0.0)
-            self.world.thaw()
+            # The tower stands block for block as it stood before the turn: what settles is
+            # the table's hold and the arm (and a held block), so the tower stays frozen
+            # through the settle. Left live, it cost as much as a pull's physics at every one
+            # of a game's ~220 turns (measured: eight turns of an 18-level tower, 2.86 s ->
+            # 0.92 s of wall time; the tower then moved 3.8 um in its frame, 103 um live).
+            self.world.freeze_blocks(self.world.name_of(b) for b in carried)
         if stopped:
             self._hold(self.angle_rad())
         else:
             self._hold(float(angle_rad))
-        if settle_s > 0:
-            if rigid:
-                # The tower stands block for block as it stood before the turn: what settles is
-                # the table's hold and the arm (and a held block). Left live, the tower's
-                # settle cost as much as a pull's physics, at every one of a game's ~220 turns
-                # (measured: eight turns of an 18-level tower, 2.86 s -> 0.92 s of wall time;
-                # the tower then moved 3.8 um in its frame, 103 um with the live settle).
-                self.world.freeze_blocks(self.world.name_of(b) for b in carried)
-                try:
-                    self.world.step(settle_s)
-                finally:
-                    self.world.thaw()
-            else:
+        try:
+            if settle_s > 0:
                 self.world.step(settle_s)
+        finally:
+            if rigid:
+                self.world.thaw()
         turned = self.angle_rad() - start
         self._turn_reference(turned, exclude)
         return turned

@@ -312,10 +312,8 @@ def test_placing_a_level_on_top_aligns_each_block_within_a_millimetre_and_a_degr
             # A side block is carried over its level's centre, 21 mm above its slot, and
             # comes down fast to 4 mm over it: 1.20 s of lowering (at the touch-down speed
             # all the way, 2.27 s).
-            starts = [t for t, _ in r.phases]
-            names = [p for _, p in r.phases]
-            took = dict(zip(names, np.diff([*starts, r.times_s[-1]]), strict=True))
-            assert took["lower"] < 1.5
+            phases = {p: t for t, p in r.phases}
+            assert phases["release"] - phases["lower"] < 1.5
         assert skills.next_place_slot(robot.world) == (5, 1)
         verdict = robot.world.watch(0.5)
         assert not verdict.collapsed
