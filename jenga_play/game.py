@@ -204,6 +204,7 @@ class TrialResult:
     perception_conflicts: int = 0
     perception_failed_looks: int = 0
     perception_restored_levels: int = 0
+    perception_holes_withdrawn: int = 0
     notes: list = field(default_factory=list)
     strategy_state: dict = field(default_factory=dict)
 
@@ -247,19 +248,20 @@ def _majority(*grids: list[list[int]]) -> list[list[int]]:
     return _grid(out)
 
 
-def _holes_stay(occ: list[list[int]], memory: list[list[int]]) -> list[list[int]]:
-    """``occ`` with the holes ``memory`` knows below its top level kept empty.
+def _holes_stay(occ: list[list[int]], holes: Iterable[tuple[int, int]]) -> list[list[int]]:
+    """``occ`` with the holes the robot knows for sure (``(level, slot)`` cells) kept empty.
 
-    By Jenga's rules blocks are only ever put on the top, so a slot below the top level that
-    was empty stays empty whoever moves: a look that sees a block there misread the hole.
-    (Measured in kimura2010 games: holes read as blocks twice in a row became phantom blocks
-    the model leaned on, and the robot reached for them again and again.)
+    By Jenga's rules blocks are only ever put on the top, so a slot the robot emptied itself
+    (or found empty with its hand, or saw emptied by an opponent's move) stays empty whoever
+    moves: a look that sees a block there misread the hole. (Measured in kimura2010 games:
+    holes read as blocks twice in a row became phantom blocks the model leaned on, and the
+    robot reached for them again and again.) A hole only seen, with no move to explain it, is
+    not kept: see :meth:`Game.perceive`.
     """
     out = [list(r) for r in occ]
-    for lv in range(min(top_level(memory), len(out))):
-        for s in range(3):
-            if not memory[lv][s]:
-                out[lv][s] = 0
+    for lv, s in holes:
+        if lv < len(out):
+            out[lv][s] = 0
     return out
 
 
@@ -380,6 +382,12 @@ class Game:
         self.occupancy: list[list[int]] | None = None
         # What the robot believes from its own moves (None before the first look).
         self.expected: list[list[int]] | None = None
+        # The holes the robot can explain (its own moves, its hand finding a slot empty, an
+        # opponent's move): they stay holes whatever a look says. A hole only seen may be a
+        # misread and is looked at again (see perceive).
+        self._sure_holes: set[tuple[int, int]] = set()
+        # Whether the opponent moved since the last look (its move explains one new hole).
+        self._opponent_moved = False
         self._placed_at: tuple[int, int] | None = None
         # Why the game must end after this attempt (the arm could not place its block).
         self._reach_end: str | None = None
@@ -431,12 +439,22 @@ class Game:
         over the memory and a single misread does not; with ``"memory"``, the memory is the
         state and the looks are scored and logged (for protocols whose set-up the pipeline
         misreads: Wang et al.'s protruding blocks).
+
+        Holes the robot can explain (its own moves, its hand finding a slot empty, the one new
+        hole after an opponent's move) stay holes. A hole it only saw, with no move to explain
+        it, stays open to the eyes: a later look that sees the block again starts the vote
+        again, and two looks that agree bring the block back (counted in
+        ``perception_holes_withdrawn``). Measured in kimura2010 games, where only the robot
+        moves: two looks in a row misread the same 1-3 blocks as gone, the later looks saw
+        them again, but the memory kept them gone for good, and with them the candidates of
+        their levels (every game that ended with no candidate left believed 1-3 such holes).
         """
         truth = occupancy_of(self.robot.world)
         if self.config.perception == "truth":
             self.occupancy = truth
             self.expected = [list(r) for r in truth]
             return truth
+        opponent_moved, self._opponent_moved = self._opponent_moved, False
         try:
             first = self._look()
         except JengaError as exc:
@@ -446,26 +464,36 @@ class Game:
             self.result.notes.append(f"look failed: {exc}")
             if self.expected is None:
                 raise
+            self._opponent_moved = opponent_moved
             self.occupancy = [list(r) for r in self.expected]
             return self.occupancy
         occ = [list(map(int, row)) for row in first.occupancy]
         self.result.perception_raw_cell_errors += int(first.cell_errors)
-        if self.expected is not None:
-            occ = _holes_stay(occ, self.expected)
-        if self.expected is not None and _grid(occ) != _grid(self.expected):
+        memory = self.expected
+        if memory is not None:
+            occ = _holes_stay(occ, self._sure_holes)
+        if memory is not None and _grid(occ) != _grid(memory):
             self.result.perception_conflicts += 1
             if self.config.belief == "memory":
-                occ = [list(r) for r in self.expected]
+                occ = [list(r) for r in memory]
             else:
                 second = self._look()
                 self.result.perception_raw_cell_errors += int(second.cell_errors)
                 self.result.perception_second_looks += 1
-                again = _holes_stay([list(map(int, r)) for r in second.occupancy], self.expected)
-                occ = _majority(occ, again, self.expected)
-        if self.expected is not None:
-            occ = _left_out_stay(occ, self.expected, self._left_out)
-            occ, restored = _standing(occ, self.expected)
+                again = _holes_stay([list(map(int, r)) for r in second.occupancy], self._sure_holes)
+                occ = _majority(occ, again, memory)
+        if memory is not None:
+            occ = _left_out_stay(occ, memory, self._left_out)
+            occ, restored = _standing(occ, memory)
             self.result.perception_restored_levels += restored
+            below_top = min(top_level(memory), len(occ))
+            cells = [(lv, s) for lv in range(below_top) for s in range(3)]
+            self.result.perception_holes_withdrawn += sum(
+                not memory[lv][s] and occ[lv][s] for lv, s in cells
+            )
+            new_holes = [(lv, s) for lv, s in cells if memory[lv][s] and not occ[lv][s]]
+            if opponent_moved and len(new_holes) == 1:
+                self._sure_holes.update(new_holes)
         self.result.perception_cell_errors += _cell_errors(occ, truth)
         self.occupancy = occ
         self.expected = [list(r) for r in occ]
@@ -871,6 +899,7 @@ class Game:
     def _own_move(self, name: str) -> None:
         """Update what the robot believes by what it did itself."""
         self._left_out.pop(name, None)
+        self._sure_holes.add(parse_block_name(name))
         for grid in (self.occupancy, self.expected):
             if grid is None:
                 continue
@@ -915,6 +944,7 @@ class Game:
         self._record(rec)
         # The robot did not see that move: it must look before its next turn.
         self.occupancy = None
+        self._opponent_moved = True
         if collapsed:
             r.collapsed = True
             r.loser = "opponent"

@@ -244,13 +244,61 @@ def test_a_block_the_jaws_cannot_reach_is_no_attempt_and_is_not_offered_again():
     assert ("L2S2", "blocked") not in strategy.seen
 
 
-def test_holes_below_the_top_stay_holes_whatever_a_look_says():
-    memory = [[1, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 0]]
+def test_holes_the_robot_knows_stay_holes_whatever_a_look_says():
     look = [[1, 1, 1], [1, 1, 1], [1, 0, 1], [1, 1, 0]]
-    # A look can see a block gone (an opponent's move) and blocks put on the top level, never
-    # a block in a hole below the top.
-    assert _holes_stay(look, memory) == [[1, 0, 1], [0, 1, 1], [1, 0, 1], [1, 1, 0]]
-    assert _holes_stay(look, [[0, 0, 0]] * 4) == look  # no top known: nothing is kept
+    # Blocks only ever go on the top: a slot the robot emptied stays empty.
+    assert _holes_stay(look, {(0, 1), (1, 0), (2, 1)}) == [
+        [1, 0, 1],
+        [0, 1, 1],
+        [1, 0, 1],
+        [1, 1, 0],
+    ]
+    assert _holes_stay(look, set()) == look
+    assert _holes_stay(look, {(7, 0)}) == look  # a level the look did not read
+
+
+def test_a_hole_only_seen_comes_back_when_two_looks_see_the_block_but_a_hole_with_a_cause_stays():
+    """Two misreading looks in a row made a block a hole for good (kimura2010 games, where
+    only the robot moves, ended with no candidate left over 1-3 such holes): a hole no move
+    explains must come back when the eyes see the block again; one the robot made itself, or
+    the one an opponent's move explains, must not."""
+    robot = build_robot(GameConfig(levels=6, perception="truth"), 1)
+    looks = []
+
+    def scripted_look(self):
+        self.result.perception_looks += 1
+        return types.SimpleNamespace(occupancy=looks.pop(0), cell_errors=0)
+
+    def seen(*gone):
+        occ = [[1, 1, 1] for _ in range(6)]
+        for lv, sl in gone:
+            occ[lv][sl] = 0
+        return occ
+
+    try:
+        game = Game(robot, _Scripted([]), GameConfig(levels=6, perception="vision"), seed=1)
+        game.expected = seen()
+        game.__class__ = type("ScriptedEyes", (Game,), {"_look": scripted_look})
+        game._own_move("L2S1")  # the robot took L2S1 (placed nowhere: no placement known)
+        # Two looks misread L1S0 as gone, and L2S1 as there: L1S0 becomes a hole, L2S1 stays one.
+        looks += [seen((1, 0)), seen((1, 0))]
+        assert game.perceive() == seen((1, 0), (2, 1))
+        assert game.result.perception_second_looks == 1
+        # The next looks see L1S0 again: it is a block again; the robot's own hole is not.
+        looks += [seen(), seen()]
+        assert game.perceive() == seen((2, 1))
+        assert game.result.perception_holes_withdrawn == 1
+        assert game.result.perception_second_looks == 2
+        # An opponent moved: the one new hole both looks see is its move, and stays.
+        game._opponent_moved = True
+        looks += [seen((3, 0), (2, 1)), seen((3, 0))]
+        assert game.perceive() == seen((2, 1), (3, 0))
+        looks += [seen()]
+        assert game.perceive() == seen((2, 1), (3, 0))
+        assert game.result.perception_second_looks == 3 and not looks  # no conflict: no look
+        assert game.result.perception_holes_withdrawn == 1
+    finally:
+        robot.close()
 
 
 def test_a_block_the_robot_left_pulled_out_stays_a_block_whatever_a_look_says():
