@@ -550,6 +550,14 @@ class Combined(_ForceJudgment):
         Abort when a block of the level above or below moves more than this along the pull
         (the side camera). Drags of the level above ended most of its falling games: 5 mm of
         a block ten levels below the top while the top moved under 0.5 mm.
+    learn_sides : bool
+        Learn, in this tower, which side of a level comes out more often, and probe that
+        side of a level first. A tower's load need not split evenly between a level's two
+        sides (a lean, a warped table, blocks of uneven height loading one side); the first
+        probes of the levels tell, for each side of each of the two level orientations, how
+        often it came out (Laplace's rule, from first probes of levels nothing was known
+        of). Where that differs, a level's two sides swap places in the ranking; nothing
+        else moves. Off, or with no difference, the ranking is the model's.
     """
 
     threshold_scale: float = 0.35
@@ -560,9 +568,12 @@ class Combined(_ForceJudgment):
     motion_mm: float = 1.5
     drag_mm: float = 1.0
     reference: str = "full_level"
+    learn_sides: bool = True
     name: str = "combined"
     uses_feasibility: bool = True
     felt: dict[str, str] = field(default_factory=dict, init=False)
+    # (level parity, side slot) -> [came out, probed] over first probes of unknown levels.
+    sides: dict[tuple[int, int], list[int]] = field(default_factory=dict, init=False)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -609,6 +620,32 @@ class Combined(_ForceJudgment):
             return 2
         return 1
 
+    def side_loose_rate(self, level: int, slot: int) -> float:
+        """How often side ``slot`` of levels like ``level`` came out at a first probe."""
+        out, probed = self.sides.get((level % 2, slot), (0, 0))
+        return (out + 1.0) / (probed + 2.0)
+
+    def _sides_learned(self, rows: list) -> list:
+        """``rows`` with each level's two sides swapped where the other came out more often."""
+        if not self.learn_sides:
+            return rows
+        rows = list(rows)
+        where = {r[0]: i for i, r in enumerate(rows)}
+        pairs = [
+            (where[f"L{lv}S0"], where[f"L{lv}S2"], lv)
+            for lv in {parse_block_name(name)[0] for name in where}
+            if f"L{lv}S0" in where and f"L{lv}S2" in where
+        ]
+        for i, j, level in pairs:
+            if self._prior(rows[i][0]) != self._prior(rows[j][0]):
+                continue
+            first, second = min(i, j), max(i, j)
+            s_first = parse_block_name(rows[first][0])[1]
+            s_second = parse_block_name(rows[second][0])[1]
+            if self.side_loose_rate(level, s_second) > self.side_loose_rate(level, s_first):
+                rows[first], rows[second] = rows[second], rows[first]
+        return rows
+
     def choices(self, view: View, rng: np.random.Generator) -> list[Choice]:
         """Evidence first, then the model's margin; blocks known to stop are left out.
 
@@ -631,6 +668,7 @@ class Combined(_ForceJudgment):
             ranked,
             key=lambda r: (self._prior(r[0]), parse_block_name(r[0])[1] == 1, order[r[0]]),
         )
+        rows = self._sides_learned(rows)
         return [
             Choice(
                 m,
@@ -645,6 +683,12 @@ class Combined(_ForceJudgment):
 
     def record(self, choice, outcome, *, movement_mm, peak_force_N) -> None:
         """Remember what the probe felt, and where the force judgment stopped it."""
+        level, slot = parse_block_name(choice.name)
+        first_of_level = all(f"L{level}S{s}" not in self.felt for s in range(3))
+        if slot != 1 and first_of_level and outcome in ("extracted", "aborted_force"):
+            counts = self.sides.setdefault((level % 2, slot), [0, 0])
+            counts[0] += outcome == "extracted"
+            counts[1] += 1
         if outcome == "extracted":
             self.felt[choice.name] = "loose"
         elif outcome in ("aborted_force", "aborted_motion"):
@@ -654,7 +698,11 @@ class Combined(_ForceJudgment):
 
     def state(self) -> dict:
         """The force scale, what the probes felt, and the thresholds blocks stopped at (N)."""
-        return {**super().state(), "felt": dict(sorted(self.felt.items()))}
+        sides = {
+            f"{'even' if parity == 0 else 'odd'} levels S{slot}": f"{out} of {probed} out"
+            for (parity, slot), (out, probed) in sorted(self.sides.items())
+        }
+        return {**super().state(), "felt": dict(sorted(self.felt.items())), "sides": sides}
 
 
 # ----------------------------------------------------------------------------- baseline

@@ -218,6 +218,37 @@ def test_combined_carries_what_a_probe_felt_to_the_level_mates():
     assert all(math.isfinite(c.max_force_N) for c in s.choices(view, rng))
 
 
+def test_combined_learns_which_side_of_this_towers_levels_comes_out_and_probes_it_first():
+    view = _view(12)
+    rng = np.random.default_rng(0)
+
+    def before(names, a, b):
+        return names.index(a) < names.index(b)
+
+    s = Combined()
+    names = [c.name for c in s.choices(view, rng)]
+    # Nothing learned: the model's order, each level's S0 before its S2 (a tie).
+    assert before(names, "L4S0", "L4S2") and before(names, "L5S0", "L5S2")
+    # The first probes of two even levels: S0 tight both times, S2 out once.
+    s.record(Choice("L2S0"), "aborted_force", movement_mm=None, peak_force_N=0.4)
+    s.record(Choice("L6S2"), "extracted", movement_mm=0.1, peak_force_N=0.05)
+    s.record(Choice("L8S0"), "aborted_force", movement_mm=None, peak_force_N=0.4)
+    # A probe of a level something is known of teaches nothing of the sides.
+    s.record(Choice("L2S2"), "aborted_force", movement_mm=None, peak_force_N=0.4)
+    assert s.side_loose_rate(4, 0) == pytest.approx(1 / 4)
+    assert s.side_loose_rate(4, 2) == pytest.approx(2 / 3)
+    assert s.side_loose_rate(5, 0) == s.side_loose_rate(5, 2) == pytest.approx(1 / 2)
+    names = [c.name for c in s.choices(view, rng)]
+    # Even levels now probe S2 first; odd levels (blocks across them) as before.
+    assert before(names, "L4S2", "L4S0") and before(names, "L10S2", "L10S0")
+    assert before(names, "L5S0", "L5S2")
+    plain = Combined(learn_sides=False)
+    for name, outcome in (("L2S0", "aborted_force"), ("L6S2", "extracted")):
+        plain.record(Choice(name), outcome, movement_mm=None, peak_force_N=0.1)
+    assert before([c.name for c in plain.choices(view, rng)], "L4S0", "L4S2")
+    assert s.state()["sides"] == {"even levels S0": "0 of 2 out", "even levels S2": "1 of 1 out"}
+
+
 def test_combined_does_not_probe_a_tight_block_again_until_its_hold_or_threshold_changes():
     s = Combined()
     view = _view(12)
