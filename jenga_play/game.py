@@ -470,8 +470,10 @@ class Game:
         occ = [list(map(int, row)) for row in first.occupancy]
         self.result.perception_raw_cell_errors += int(first.cell_errors)
         memory = self.expected
+        looks = [occ]
         if memory is not None:
-            occ = _holes_stay(occ, self._sure_holes)
+            known = self._known_empty(memory, len(occ), opponent_moved=opponent_moved)
+            occ = _grid(_holes_stay(occ, known))
         if memory is not None and _grid(occ) != _grid(memory):
             self.result.perception_conflicts += 1
             if self.config.belief == "memory":
@@ -480,8 +482,10 @@ class Game:
                 second = self._look()
                 self.result.perception_raw_cell_errors += int(second.cell_errors)
                 self.result.perception_second_looks += 1
-                again = _holes_stay([list(map(int, r)) for r in second.occupancy], self._sure_holes)
-                occ = _majority(occ, again, memory)
+                again = [list(map(int, r)) for r in second.occupancy]
+                looks.append(again)
+                known = self._known_empty(memory, len(again), opponent_moved=opponent_moved)
+                occ = _majority(occ, _holes_stay(again, known), memory)
         if memory is not None:
             occ = _left_out_stay(occ, memory, self._left_out)
             occ, restored = _standing(occ, memory)
@@ -494,10 +498,55 @@ class Game:
             new_holes = [(lv, s) for lv, s in cells if memory[lv][s] and not occ[lv][s]]
             if opponent_moved and len(new_holes) == 1:
                 self._sure_holes.update(new_holes)
+            self._log_look(memory, looks, occ)
         self.result.perception_cell_errors += _cell_errors(occ, truth)
         self.occupancy = occ
         self.expected = [list(r) for r in occ]
         return occ
+
+    def _known_empty(
+        self, memory: list[list[int]], levels: int, *, opponent_moved: bool
+    ) -> set[tuple[int, int]]:
+        """The cells the robot knows are empty.
+
+        Its sure holes, and, unless an opponent moved since its last look, every gap of the
+        top level and every cell above it. Blocks only ever go on the top, and the robot
+        knows where it put its own: a look that sees a block in a top slot the robot left
+        open, or a level above its top, misread it (a phantom centre in the top level lets
+        the level below it be pulled, which the rules forbid while the top level is
+        incomplete).
+        """
+        known = set(self._sure_holes)
+        if not opponent_moved:
+            top = max(top_level(memory), 0)
+            for lv in range(top, levels):
+                for s in range(3):
+                    if lv >= len(memory) or not memory[lv][s]:
+                        known.add((lv, s))
+        return known
+
+    def _log_look(
+        self, memory: list[list[int]], looks: list[list[list[int]]], belief: list[list[int]]
+    ) -> None:
+        """A note of every cell where a look or the belief differs from the memory."""
+
+        def cell(grid, lv, s):
+            return grid[lv][s] if lv < len(grid) else 0
+
+        grids = [memory, *looks, belief]
+        levels = max(len(g) for g in grids)
+        diffs = [
+            f"L{lv}S{s} {cell(memory, lv, s)}>{''.join(str(cell(g, lv, s)) for g in looks)}"
+            f">{cell(belief, lv, s)}"
+            for lv in range(levels)
+            for s in range(3)
+            if len({cell(g, lv, s) for g in grids}) > 1
+        ]
+        if diffs:
+            self.result.notes.append(
+                f"look {self.result.perception_looks} before attempt {self.result.attempts + 1}"
+                f" (memory>looks>belief): {', '.join(diffs)}"
+            )
 
     def _elapsed(self) -> float:
         return time.perf_counter() - self._started

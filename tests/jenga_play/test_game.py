@@ -297,6 +297,20 @@ def test_a_hole_only_seen_comes_back_when_two_looks_see_the_block_but_a_hole_wit
         assert game.perceive() == seen((2, 1), (3, 0))
         assert game.result.perception_second_looks == 3 and not looks  # no conflict: no look
         assert game.result.perception_holes_withdrawn == 1
+        # The robot put two blocks on a new top level, L6 (S0, S2): its gap, and any level
+        # above it, only an opponent could fill. A look that sees a centre there, or a block
+        # on L7, misread them (a phantom centre would free L5 for the rules).
+        for grid in (game.expected, game.occupancy):
+            grid.append([1, 0, 1])
+        phantom = [*seen((2, 1), (3, 0)), [1, 1, 1], [0, 1, 0]]
+        looks += [phantom]
+        belief = [*seen((2, 1), (3, 0)), [1, 0, 1]]
+        assert game.perceive() == belief and not looks
+        assert game.result.perception_second_looks == 3
+        assert "L6S1 0>1>0" in game.result.notes[-1] and "L7S1 0>1>0" in game.result.notes[-1]
+        game._opponent_moved = True  # an opponent's block may go there: two looks decide
+        looks += [phantom[:7], phantom[:7]]
+        assert game.perceive() == [*seen((2, 1), (3, 0)), [1, 1, 1]]
     finally:
         robot.close()
 
