@@ -557,7 +557,12 @@ class Combined(_ForceJudgment):
         probes of the levels tell, for each side of each of the two level orientations, how
         often it came out (Laplace's rule, from first probes of levels nothing was known
         of). Where that differs, a level's two sides swap places in the ranking; nothing
-        else moves. Off, or with no difference, the ranking is the model's.
+        else moves. Off by default: in eight kimura2010 games it cut the force aborts of the
+        simulated tower's loaded side (S0, 183 -> 117) and the attempts per block out (2.73 ->
+        2.56 in the first 18 levels, 1.98 -> 1.67 above), but the side that comes out first
+        makes its mate a likely-loose block of the same kind, and pulling both leaves the
+        level on its centre: upper towers of centre-only levels, and 3 of those 8 games and
+        1 more fell (none of the 8 before).
     """
 
     threshold_scale: float = 0.35
@@ -568,7 +573,7 @@ class Combined(_ForceJudgment):
     motion_mm: float = 1.5
     drag_mm: float = 1.0
     reference: str = "full_level"
-    learn_sides: bool = True
+    learn_sides: bool = False
     name: str = "combined"
     uses_feasibility: bool = True
     felt: dict[str, str] = field(default_factory=dict, init=False)

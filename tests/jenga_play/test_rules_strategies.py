@@ -225,7 +225,7 @@ def test_combined_learns_which_side_of_this_towers_levels_comes_out_and_probes_i
     def before(names, a, b):
         return names.index(a) < names.index(b)
 
-    s = Combined()
+    s = Combined(learn_sides=True)
     names = [c.name for c in s.choices(view, rng)]
     # Nothing learned: the model's order, each level's S0 before its S2 (a tie).
     assert before(names, "L4S0", "L4S2") and before(names, "L5S0", "L5S2")
@@ -242,7 +242,7 @@ def test_combined_learns_which_side_of_this_towers_levels_comes_out_and_probes_i
     # Even levels now probe S2 first; odd levels (blocks across them) as before.
     assert before(names, "L4S2", "L4S0") and before(names, "L10S2", "L10S0")
     assert before(names, "L5S0", "L5S2")
-    plain = Combined(learn_sides=False)
+    plain = Combined()  # the default does not learn
     for name, outcome in (("L2S0", "aborted_force"), ("L6S2", "extracted")):
         plain.record(Choice(name), outcome, movement_mm=None, peak_force_N=0.1)
     assert before([c.name for c in plain.choices(view, rng)], "L4S0", "L4S2")
