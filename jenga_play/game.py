@@ -473,7 +473,9 @@ class Game:
         looks = [occ]
         if memory is not None:
             known = self._known_empty(memory, len(occ), opponent_moved=opponent_moved)
-            occ = _grid(_holes_stay(occ, known))
+            # A block the robot left pulled out reads as a hole in every look: known, it
+            # starts no second look (measured: one block so cost 20 second looks of a game).
+            occ = _left_out_stay(_grid(_holes_stay(occ, known)), memory, self._left_out)
         if memory is not None and _grid(occ) != _grid(memory):
             self.result.perception_conflicts += 1
             if self.config.belief == "memory":
@@ -485,7 +487,8 @@ class Game:
                 again = [list(map(int, r)) for r in second.occupancy]
                 looks.append(again)
                 known = self._known_empty(memory, len(again), opponent_moved=opponent_moved)
-                occ = _majority(occ, _holes_stay(again, known), memory)
+                again = _left_out_stay(_holes_stay(again, known), memory, self._left_out)
+                occ = _majority(occ, again, memory)
         if memory is not None:
             occ = _left_out_stay(occ, memory, self._left_out)
             occ, restored = _standing(occ, memory)

@@ -311,6 +311,12 @@ def test_a_hole_only_seen_comes_back_when_two_looks_see_the_block_but_a_hole_wit
         game._opponent_moved = True  # an opponent's block may go there: two looks decide
         looks += [phantom[:7], phantom[:7]]
         assert game.perceive() == [*seen((2, 1), (3, 0)), [1, 1, 1]]
+        # A block the robot left 30 mm out reads as a hole: known, it costs no second look.
+        game._left_out["L4S0"] = 0.03
+        before = game.result.perception_second_looks
+        looks += [[*seen((2, 1), (3, 0), (4, 0)), [1, 1, 1]]]
+        assert game.perceive() == [*seen((2, 1), (3, 0)), [1, 1, 1]] and not looks
+        assert game.result.perception_second_looks == before
     finally:
         robot.close()
 
