@@ -471,11 +471,16 @@ class Game:
         self.result.perception_raw_cell_errors += int(first.cell_errors)
         memory = self.expected
         looks = [occ]
+
+        def kept(look: list[list[int]]) -> list[list[int]]:
+            # What the robot knows overrides a look: known-empty cells, and blocks it left
+            # pulled out, which read as holes in every look (measured: one such block cost 20
+            # second looks of a game before they were kept here, ahead of the comparison).
+            known = self._known_empty(memory, len(look), opponent_moved=opponent_moved)
+            return _left_out_stay(_grid(_holes_stay(look, known)), memory, self._left_out)
+
         if memory is not None:
-            known = self._known_empty(memory, len(occ), opponent_moved=opponent_moved)
-            # A block the robot left pulled out reads as a hole in every look: known, it
-            # starts no second look (measured: one block so cost 20 second looks of a game).
-            occ = _left_out_stay(_grid(_holes_stay(occ, known)), memory, self._left_out)
+            occ = kept(occ)
         if memory is not None and _grid(occ) != _grid(memory):
             self.result.perception_conflicts += 1
             if self.config.belief == "memory":
@@ -486,11 +491,8 @@ class Game:
                 self.result.perception_second_looks += 1
                 again = [list(map(int, r)) for r in second.occupancy]
                 looks.append(again)
-                known = self._known_empty(memory, len(again), opponent_moved=opponent_moved)
-                again = _left_out_stay(_holes_stay(again, known), memory, self._left_out)
-                occ = _majority(occ, again, memory)
+                occ = _majority(occ, kept(again), memory)
         if memory is not None:
-            occ = _left_out_stay(occ, memory, self._left_out)
             occ, restored = _standing(occ, memory)
             self.result.perception_restored_levels += restored
             below_top = min(top_level(memory), len(occ))
