@@ -205,6 +205,13 @@ class SkillConfig:
         fails the placement.
     sample_every : int
         Ticks between samples of the other blocks' displacement.
+    place_live_levels : int or None
+        While a block goes down onto the top, this many levels under it stay live and the
+        ones below them are pinned (:meth:`JengaWorld.pinned`), which spares the solver
+        most of a tall tower's contacts. None keeps the whole tower live. A pull keeps the
+        whole tower live: pinning only level 1 changed how a centre push dragged the level
+        above it (seed 0's L9S1, 9 levels up: L10S0 dragged 2 mm in 0.1 s, not 1.2 mm in
+        0.2 s), so the far field of a pull is not idle in this solver.
     """
 
     tick_s: float = 1.0 / 240.0
@@ -238,6 +245,7 @@ class SkillConfig:
     others_fail_m: float = 0.005
     place_fail_mm: float = 2.0
     sample_every: int = 4
+    place_live_levels: int | None = 2
 
     def __post_init__(self) -> None:
         positive = (
@@ -272,6 +280,9 @@ class SkillConfig:
             raise JengaError("SkillConfig: pull_fast_speed_mps must be >= pull_speed_mps")
         if self.hold_s < 0 or self.sample_every < 1 or self.pull_solver_iterations < 1:
             raise JengaError("SkillConfig: hold_s >= 0, sample_every >= 1, iterations >= 1")
+        live = self.place_live_levels
+        if live is not None and not (isinstance(live, int) and live >= 1):
+            raise JengaError(f"SkillConfig.place_live_levels must be None or >= 1, got {live!r}")
 
 
 @dataclass
@@ -1442,6 +1453,15 @@ def extract_centre(
         return _extract(robot, name, True, max_force_N, should_abort, end, watch_push)
 
 
+def _pinned_below(robot: Robot, level: int):
+    """Pin the levels more than ``SkillConfig.place_live_levels`` below ``level``."""
+    keep = robot.config.place_live_levels
+    w = robot.world
+    if keep is None:
+        return contextlib.nullcontext()
+    return w.pinned(n for n in sorted(w.present) if parse_block_name(n)[0] < level - keep)
+
+
 def _extract(
     robot: Robot,
     name: str,
@@ -1500,17 +1520,23 @@ def _extract(
         stand = near_end + d * (cfg.standoff_m + tip)
         rec.phase("approach")
         arm.open_gripper(opening)
-        # Up to the pre-grasp point the jaws stay clear of the tower (JengaWorld.left_alone).
+        # Up to the grip the jaws touch nothing (JengaWorld.left_alone): clear of the tower to
+        # the pre-grasp point, then open round the block's end, the fingers passing through
+        # its neighbours (set_finger_collisions) and 5 mm from its sides, so the tower stays
+        # frozen until they close (the slide had cost 0.8 s of live physics a side pull).
         with w.left_alone():
             robot.move_clear(robot.clear_point(stand, d), monitor=rec)
             robot.move_line(stand, cfg.free_speed_mps, attitude=attitude, monitor=rec)
             robot.open_jaws(opening, monitor=rec)
             robot.move_line(pre, cfg.near_speed_mps, monitor=rec)
             robot.hold_still(0.1, monitor=rec)
-        arm.tare_wrist()
-        if not push_first:
-            arm.set_finger_collisions(False, except_bodies=[body])
-        robot.move_line(grasp, cfg.grasp_speed_mps, monitor=rec)
+            arm.tare_wrist()
+            if not push_first:
+                arm.set_finger_collisions(False, except_bodies=[body])
+            robot.move_line(grasp, cfg.grasp_speed_mps, monitor=rec)
+        # One tick live before the jaws close: a thawed tower's contact loads come back in two
+        # solver steps (measured: 0.18 N off after the first, within 0.03 N after the second).
+        robot.hold_still(cfg.tick_s, monitor=rec)
         rec.phase("grip")
         # The pull keeps the gripper's attitude: the block keeps the tilt the tower gives it,
         # not the few thousandths of a degree the servos tilt the hand by as they track the
@@ -1889,50 +1915,51 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
                 monitor=rec,
             )
         arm.set_finger_collisions(False, except_bodies=[body])
-        rec.phase("lower")
-        # Down at the near speed to ``lower_slow_m`` over the slot, the tower frozen (it
-        # thaws if anything comes within 2 mm): a side slot's carry passes over its new
-        # level's centre block, 21 mm above the slot, which took 2.1 s of live physics at the
-        # touch-down speed.
-        above = tcp_at + np.array([0.0, 0.0, cfg.lower_slow_m])
-        if robot.tcp()[2] > above[2] + 0.001:
+        with _pinned_below(robot, level):
+            rec.phase("lower")
+            # Down at the near speed to ``lower_slow_m`` over the slot, the tower frozen (it
+            # thaws if anything comes within 2 mm): a side slot's carry passes over its new
+            # level's centre block, 21 mm above the slot, which took 2.1 s of live physics at the
+            # touch-down speed.
+            above = tcp_at + np.array([0.0, 0.0, cfg.lower_slow_m])
+            if robot.tcp()[2] > above[2] + 0.001:
+                with w.left_alone():
+                    robot.move_line(
+                        above, cfg.near_speed_mps, accel_mps2=cfg.carry_accel_mps2, monitor=rec
+                    )
+            robot.hold_still(0.1, monitor=rec)
+            arm.tare_wrist()
+            weight = dims.mass_kg * w.physics.gravity_mps2
+
+            def touch() -> None:
+                rec()
+                # Tared with the block hanging, the hand feels its weight come off when it rests.
+                if rec.wrist[-1][2] > 0.5 * weight:
+                    raise _TouchedError
+
+            with contextlib.suppress(_TouchedError):
+                robot.move_line(
+                    tcp_at - np.array([0.0, 0.0, 0.002]),
+                    cfg.push_speed_mps * 0.5,
+                    accel_mps2=0.05,
+                    monitor=touch,
+                )
+            robot._target = None  # hold where the servos are, not where the line would have gone
+            robot.move_line(robot.tcp(), cfg.near_speed_mps, monitor=rec)
+            rec.phase("release")
+            robot.open_jaws(opening, monitor=rec)
+            robot.held = None
+            robot.hold_still(0.2, monitor=rec)
+            rec.phase("retreat")
+            # Open jaws slide off the placed block as they do after a stopped pull.
             with w.left_alone():
                 robot.move_line(
-                    above, cfg.near_speed_mps, accel_mps2=cfg.carry_accel_mps2, monitor=rec
+                    robot.clear_point(robot.tcp(), d),
+                    cfg.back_off_speed_mps,
+                    accel_mps2=cfg.back_off_accel_mps2,
+                    monitor=rec,
                 )
-        robot.hold_still(0.1, monitor=rec)
-        arm.tare_wrist()
-        weight = dims.mass_kg * w.physics.gravity_mps2
-
-        def touch() -> None:
-            rec()
-            # Tared with the block hanging, the hand feels its weight come off when it rests.
-            if rec.wrist[-1][2] > 0.5 * weight:
-                raise _TouchedError
-
-        with contextlib.suppress(_TouchedError):
-            robot.move_line(
-                tcp_at - np.array([0.0, 0.0, 0.002]),
-                cfg.push_speed_mps * 0.5,
-                accel_mps2=0.05,
-                monitor=touch,
-            )
-        robot._target = None  # hold where the servos are, not where the line would have gone
-        robot.move_line(robot.tcp(), cfg.near_speed_mps, monitor=rec)
-        rec.phase("release")
-        robot.open_jaws(opening, monitor=rec)
-        robot.held = None
-        robot.hold_still(0.2, monitor=rec)
-        rec.phase("retreat")
-        # Open jaws slide off the placed block as they do after a stopped pull.
-        with w.left_alone():
-            robot.move_line(
-                robot.clear_point(robot.tcp(), d),
-                cfg.back_off_speed_mps,
-                accel_mps2=cfg.back_off_accel_mps2,
-                monitor=rec,
-            )
-        arm.set_finger_collisions(True)
+            arm.set_finger_collisions(True)
         w.reference[name] = w.block_pose(name)
         final = w.block_pose(name)
 

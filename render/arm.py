@@ -977,11 +977,9 @@ class Arm:
         collide.
         """
         keep = set(except_bodies)
-        c = self.world.client
         for body in self.world.block_ids.values():
-            on = 1 if (enabled or body in keep) else 0
             for link in self.finger_links:
-                c.setCollisionFilterPair(self.body, body, link, -1, on)
+                self.world.set_pair_collision(self.body, link, body, enabled or body in keep)
 
     # ------------------------------------------------------------------ sensing
     def _sensor_springs(self) -> None:

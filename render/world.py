@@ -251,6 +251,10 @@ class JengaWorld:
         self._links: dict[int, tuple[int, ...]] = {}
         self._rest_samples: collections.deque = collections.deque()
         self._rest_names: tuple[str, ...] = ()
+        # Blocks held static for a span of a skill's work (pinned), with their (mass, inertia).
+        # (body, link, block) pairs whose collisions are off (set_pair_collision).
+        self._ghost_pairs: set[tuple[int, int, int]] = set()
+        self._pinned: dict[int, tuple[float, tuple]] = {}
         self.frozen_s = 0.0
         self._alone_steps = 0
         self._steps = 0
@@ -568,6 +572,7 @@ class JengaWorld:
     def restore_state(self, state: WorldState) -> None:
         """Return to a snapshot taken by :meth:`save_state` of this world."""
         self.thaw()
+        self._unpin(list(self._pinned))
         if set(state.bodies) != set(self.block_ids):
             raise JengaError("that state was saved from a different tower")
         for name in set(self.block_ids) - state.present:
@@ -660,10 +665,60 @@ class JengaWorld:
         self._kept |= on_moving
         for name in names:
             body = self.block_ids[name]
-            if name in self.present and body not in self._frozen and body not in on_moving:
+            if (
+                name in self.present
+                and body not in self._frozen
+                and body not in self._pinned
+                and body not in on_moving
+            ):
                 info = c.getDynamicsInfo(body, -1)
                 self._frozen[body] = (info[0], tuple(info[2]))
                 c.changeDynamics(body, -1, mass=0.0)
+
+    @contextlib.contextmanager
+    def pinned(self, names: Iterable[str]) -> Iterator[None]:
+        """Hold present blocks static for a span: the far field of a skill's work.
+
+        A pull or a placement moves the blocks near it; the levels far below it carry the
+        load and do not move, but each of their contacts costs the solver as much as one
+        that matters (the step of an 18-level tower costs about linearly in its dynamic
+        blocks: 2.7 ms whole, 1.6 ms with levels 1-8 static). Pinned blocks are static
+        bodies the others rest on, as on the table; unlike :meth:`left_alone`'s freeze,
+        nothing coming near them thaws them, and :meth:`thaw` leaves them. Blocks on the
+        turntable's plate stay dynamic (see :meth:`freeze_blocks`). The span's end gives
+        them their masses back at rest; a pinned block taken out of the tower, or a
+        restored state, ends its pin.
+        """
+        self.thaw()
+        c = self.client
+        moving = [b for b in self.scene_ids.values() if c.getNumJoints(b) > 0]
+        on_moving = self.blocks_near(moving)
+        added = []
+        for name in names:
+            body = self.block_ids[name]
+            if name in self.present and body not in self._pinned and body not in on_moving:
+                info = c.getDynamicsInfo(body, -1)
+                self._pinned[body] = (info[0], tuple(info[2]))
+                c.changeDynamics(body, -1, mass=0.0)
+                added.append(body)
+        try:
+            yield
+        finally:
+            self.thaw()
+            self._unpin(added)
+
+    @property
+    def pinned_names(self) -> frozenset[str]:
+        """The blocks :meth:`pinned` holds static now."""
+        return frozenset(self._name_of[b] for b in self._pinned)
+
+    def _unpin(self, bodies: Iterable[int]) -> None:
+        c = self.client
+        for body in bodies:
+            entry = self._pinned.pop(body, None)
+            if entry is not None:
+                c.changeDynamics(body, -1, mass=entry[0], localInertiaDiagonal=entry[1])
+                c.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
 
     def thaw(self) -> None:
         """Give frozen blocks their masses back (see :meth:`left_alone`); idempotent."""
@@ -675,12 +730,26 @@ class JengaWorld:
         self._kept = set()
         self._rest_samples.clear()
 
+    def set_pair_collision(self, body: int, link: int, block: int, enabled: bool) -> None:
+        """Let one link of a body collide with a block, or pass through it.
+
+        A link that passes through a block cannot touch it, so it does not count as near it
+        in :meth:`blocks_near` either (fingers thin enough for the gaps between blocks slide
+        round a block's end without waking the tower).
+        """
+        self.client.setCollisionFilterPair(body, block, link, -1, 1 if enabled else 0)
+        if enabled:
+            self._ghost_pairs.discard((body, link, block))
+        else:
+            self._ghost_pairs.add((body, link, block))
+
     def blocks_near(self, bodies: Collection[int], margin_m: float = 0.002) -> set[int]:
         """Present blocks within ``margin_m`` of ``bodies``.
 
         Closest points, not contacts: pybullet reports a contact only once the shapes touch,
         and a frozen block must be thawed before anything does. The broadphase's (inflated)
-        boxes pick the candidates.
+        boxes pick the candidates. A link that passes through a block
+        (:meth:`set_pair_collision`) is never near it.
         """
         c = self.client
         out = set()
@@ -697,6 +766,7 @@ class JengaWorld:
                         other != body
                         and other not in out
                         and self._name_of.get(other) in self.present
+                        and (body, link, other) not in self._ghost_pairs
                         and c.getClosestPoints(body, other, margin_m, linkIndexA=link)
                     ):
                         out.add(other)
@@ -709,7 +779,12 @@ class JengaWorld:
         the distances are :meth:`blocks_near`'s.
         """
         movers = list(self.occluder_ids.values())
-        movers += [self.block_ids[n] for n in self.present if self.block_ids[n] not in group]
+        # Pinned blocks are static: they cannot come near anything.
+        movers += [
+            b
+            for n in self.present
+            if (b := self.block_ids[n]) not in group and b not in self._pinned
+        ]
         return bool(self.blocks_near(movers, margin_m) & set(group))
 
     def _frozen_touched(self) -> bool:
@@ -848,6 +923,7 @@ class JengaWorld:
     def _park(self, name: str) -> None:
         self.thaw()
         body = self.block_ids[name]
+        self._pinned.pop(body, None)
         c = self.client
         # Collision off, mass zero (static, so gravity cannot accelerate it forever) and far
         # away: the removal is reversible, which feasibility checks need.

@@ -43,7 +43,10 @@ def loose_side():
     L4S0 from above.)"""
     robot = Robot.build(TowerSpec(levels=8), seed=1)
     assert robot.world.block_loads_N()[LOOSE] < 0.01
+    ticks = []  # (phase, the tower frozen?) at every tick of the skill
+    robot.observers.append(lambda r: ticks.append((r.arm.log.events[-1][1], r.world.frozen)))
     result = extract(robot, LOOSE)
+    robot.ticks = ticks
     yield robot, result
     robot.close()
 
@@ -58,6 +61,19 @@ def test_a_loose_side_block_comes_out_and_the_others_stay(loose_side):
     assert not r.collapsed
     # The block travelled its length and more, along its axis.
     assert r.travel_m.max() > robot.world.placements[LOOSE].dims.length_m
+
+
+def test_the_jaws_slide_round_a_side_block_with_the_tower_frozen_and_it_wakes_to_the_grip(
+    loose_side,
+):
+    # The open jaws touch nothing until they close (the fingers pass through the block's
+    # neighbours and stand 5 mm off its sides), so the tower stays frozen up to the grip; it
+    # thaws a tick before the jaws close and stays live through the pull.
+    robot, _ = loose_side
+    phases = [p for p, _ in robot.ticks]
+    grip = phases.index("grip")
+    assert robot.ticks[grip - 2] == ("approach", True)
+    assert not any(frozen for p, frozen in robot.ticks[grip - 1 :] if p in ("grip", "pull"))
 
 
 def test_the_pull_force_is_mu_times_the_normal_load(loose_side):
@@ -344,6 +360,37 @@ def test_a_block_sitting_off_in_the_jaws_is_still_placed_on_its_slot(monkeypatch
         assert r.others_max_displacement_m < 0.001
     finally:
         robot.close()
+
+
+def test_a_block_goes_down_onto_the_top_with_the_levels_far_below_pinned():
+    """While a block is lowered and let go, levels 1 to (new level - 3) are static
+    (``SkillConfig.place_live_levels``); the block lands as it does on a tower all live."""
+    placed = {}
+    for live in (2, None):
+        config = skills.SkillConfig(place_live_levels=live)
+        robot = Robot.build(TowerSpec(levels=7), seed=3, parked=["L6S1"], config=config)
+        pins = {}
+        robot.observers.append(
+            lambda r, pins=pins: pins.setdefault(r.arm.log.events[-1][1], set()).update(
+                r.world.pinned_names
+            )
+        )
+        try:
+            r = place_on_top(robot, "L6S1")
+            assert r.outcome == "placed", r.reason
+            assert robot.world.pinned_names == frozenset()
+            placed[live] = (r.alignment, robot.block_pose_tower("L6S1")[0])
+        finally:
+            robot.close()
+        if live is None:
+            assert not any(pins.values())
+        else:
+            low = {f"L{lv}S{s}" for lv in (1, 2, 3) for s in range(3)}
+            assert pins["lower"] == pins["release"] == low
+            assert not pins["carry"] and not pins["hand over"]
+    for live in (2, None):
+        assert placed[live][0]["error_mm"] < 0.5, placed
+    assert np.linalg.norm(placed[2][1] - placed[None][1]) < 1e-4, placed
 
 
 def test_a_misplaced_block_takes_the_name_of_the_slot_it_lies_in():

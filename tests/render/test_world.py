@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from jenga_vision.errors import ImpossibleTowerError, JengaError
-from jenga_vision.tower import DispersionConfig, TowerSpec, full_occupancy
+from jenga_vision.tower import DispersionConfig, TowerSpec, full_occupancy, parse_block_name
 from render.physics_client import pybullet
 from render.world import (
     CollapseCriteria,
@@ -492,6 +492,61 @@ def test_a_body_coming_near_a_frozen_tower_thaws_it_before_it_touches():
                     gap_at_thaw = (pos[1] - half_y) - (y + 0.005)
                     break
         assert gap_at_thaw is not None and 0 < gap_at_thaw <= 0.0021
+
+
+def test_pinned_blocks_hold_still_under_a_load_and_get_their_masses_back():
+    """The far field of a skill's work: static while pinned, the tower whole again after."""
+    with _world(MEDIUM) as world:
+        world.settle(0.5)
+        masses = {b: world.client.getDynamicsInfo(b, -1)[:3] for b in world.block_ids.values()}
+        low = [n for n in world.present if parse_block_name(n)[0] in (1, 2)]
+        with world.pinned(low):
+            # Level 0 lies on the turntable's plate: it stays dynamic (freeze_blocks).
+            assert world.pinned_names == frozenset(low)
+            held = {n: world.block_pose(n)[0] for n in low}
+            # A side block of level 2 pushed hard along its axis does not move; a free one does.
+            push = [0.0, -0.3, 0.0]
+            for _ in range(24):
+                for name in ("L2S0", "L5S0"):
+                    world.client.applyExternalForce(
+                        world.block_ids[name],
+                        -1,
+                        push,
+                        world.block_pose(name)[0],
+                        pybullet.WORLD_FRAME,
+                    )
+                world.step(world.physics.time_step_s)
+            assert all(np.array_equal(world.block_pose(n)[0], held[n]) for n in low)
+            assert np.linalg.norm(world.block_pose("L5S0")[0] - world.reference["L5S0"][0]) > 0.005
+            # A freeze inside the span leaves the pins to the span; thawing does not unpin.
+            world.thaw()
+            assert world.pinned_names == frozenset(low)
+            # A pinned block taken out is no longer pinned, and comes back with its mass.
+            world.remove_block("L1S1")
+            assert "L1S1" not in world.pinned_names
+            world.restore_block("L1S1", world.reference["L1S1"])
+        assert world.pinned_names == frozenset()
+        for body, info in masses.items():
+            assert world.client.getDynamicsInfo(body, -1)[:3] == info, world._name_of[body]
+
+
+def test_a_link_that_passes_through_a_block_is_not_near_it():
+    with _world(SMALL) as world:
+        world.settle(0.5)
+        c = world.client
+        shape = c.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[0.002] * 3)
+        pos, _ = world.block_pose("L2S1")
+        probe = c.createMultiBody(0.0, shape, -1, list(pos))  # inside the block
+        world.add_body("probe", probe, occluder=True)
+        body = world.block_ids["L2S1"]
+        assert body in world.blocks_near([probe])
+        world.set_pair_collision(probe, -1, body, False)
+        assert body not in world.blocks_near([probe])
+        with world.left_alone():
+            world.step(0.5)
+            assert world.frozen  # the probe inside L2S1 does not wake the tower
+        world.set_pair_collision(probe, -1, body, True)
+        assert body in world.blocks_near([probe])
 
 
 # ----------------------------------------------------------------------------- divergence
