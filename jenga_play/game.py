@@ -70,6 +70,10 @@ _LEFT_OUT_M = 0.003
 # level-mates are not pulled (see Game._hanging_beside); this far, nor the level above.
 _HANGING_LEVEL_M = 0.025
 _HANGING_ABOVE_M = 0.0375
+# The next attempt's wall time is judged from the pace of this many recent ones, with this
+# margin (see Game._need_s).
+_PACE_TURNS = 10
+_PACE_MARGIN = 1.2
 
 
 @dataclass(frozen=True)
@@ -407,8 +411,9 @@ class Game:
             # after a look: the next skill turns it where it needs it anyway.
             self._perception_config = PerceptionConfig(look_seed=seed, return_to_start=False)
         self._started = 0.0
-        # The longest look and attempt so far (s): what the next one must have left to start.
-        self._longest_s = {"look": 0.0, "attempt": 0.0}
+        # Each look's and attempt's wall and simulated seconds: what the next one must have
+        # left to start (_need_s).
+        self._turns: dict[str, list[tuple[float, float]]] = {"look": [], "attempt": []}
         self._opponent = None
         if config.opponent is not None:
             from jenga_play.opponents import make_opponent
@@ -571,17 +576,37 @@ class Game:
             # 10 s past 15 minutes (an extraction with its placement takes about 25 s).
             return (
                 f"wall-time limit ({c.max_wall_s:.0f} s) reached: {left_s:.0f} s left, "
-                f"less than the {reserve_s:.0f} s the longest turn of this game took"
+                f"less than the {reserve_s:.0f} s the next turn may take"
             )
         return None
 
     def _timed(self, kind: str, fn, *args):
-        """Run ``fn(*args)`` and keep the longest wall time of its ``kind``."""
-        t0 = time.perf_counter()
+        """Run ``fn(*args)`` and keep its wall and simulated time with its ``kind``'s."""
+        t0, sim0 = time.perf_counter(), self.robot.world.time_s
         try:
             return fn(*args)
         finally:
-            self._longest_s[kind] = max(self._longest_s[kind], time.perf_counter() - t0)
+            self._turns[kind].append((time.perf_counter() - t0, self.robot.world.time_s - sim0))
+
+    def _need_s(self, kind: str) -> float:
+        """The wall time the next ``kind`` may take.
+
+        An attempt's: the game's longest in simulated time, at the wall time per simulated
+        second of the last ten attempts, and a fifth more. The longest wall time itself
+        carried a slow spell of this shared machine to the end of a game (seed 0 of stop
+        29: its fourth attempt took 40 s in a slow minute, and the game stopped with 39 s
+        left, when an extraction took a median 17 s). A look, mostly rendering and vision
+        rather than physics: the longest wall time.
+        """
+        turns = self._turns[kind]
+        if not turns:
+            return 0.0
+        recent = turns[-_PACE_TURNS:]
+        sim_s = sum(s for _, s in recent)
+        if kind == "look" or sim_s <= 0:
+            return max(w for w, _ in turns)
+        pace = sum(w for w, _ in recent) / sim_s
+        return _PACE_MARGIN * pace * max(s for _, s in turns)
 
     def _judge(self, result_collapsed: bool, own: str | None = None) -> tuple[bool, str, bool]:
         """Watch the tower and say whether it has collapsed, why, and whether ``own`` fell.
@@ -915,7 +940,7 @@ class Game:
         rejected: set[str] = set()
         rounds = 0
         while True:
-            stop = self._out_of_budget(reserve_s=self._longest_s["attempt"])
+            stop = self._out_of_budget(reserve_s=self._need_s("attempt"))
             if stop:
                 return stop
             # A block the robot left partly out is not pulled again: its stuck part drags its
@@ -1026,8 +1051,8 @@ class Game:
                 if self._opponent is not None:
                     robot_moves = not robot_moves
                 if end is None:
-                    look_s = self._longest_s["look"] if self.config.perceive_every_turn else 0.0
-                    end = self._out_of_budget(reserve_s=look_s + self._longest_s["attempt"])
+                    look_s = self._need_s("look") if self.config.perceive_every_turn else 0.0
+                    end = self._out_of_budget(reserve_s=look_s + self._need_s("attempt"))
             if end == "no candidate left" and self._opponent is not None and r.loser is None:
                 r.loser = "robot"
             if end == "no candidate left" and self.occupancy is not None:

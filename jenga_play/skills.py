@@ -1453,15 +1453,6 @@ def extract_centre(
         return _extract(robot, name, True, max_force_N, should_abort, end, watch_push)
 
 
-def _pinned_below(robot: Robot, level: int):
-    """Pin the levels more than ``SkillConfig.place_live_levels`` below ``level``."""
-    keep = robot.config.place_live_levels
-    w = robot.world
-    if keep is None:
-        return contextlib.nullcontext()
-    return w.pinned(n for n in sorted(w.present) if parse_block_name(n)[0] < level - keep)
-
-
 def _extract(
     robot: Robot,
     name: str,
@@ -1722,6 +1713,15 @@ def next_place_slot(world: JengaWorld) -> tuple[int, int]:
     return top, 0 if not row[0] else 2
 
 
+def _pinned_below(robot: Robot, level: int):
+    """Pin the levels more than ``SkillConfig.place_live_levels`` below ``level``."""
+    keep = robot.config.place_live_levels
+    w = robot.world
+    if keep is None:
+        return contextlib.nullcontext()
+    return w.pinned(n for n in sorted(w.present) if parse_block_name(n)[0] < level - keep)
+
+
 def place_on_top(
     robot: Robot,
     name: str,
@@ -1915,6 +1915,8 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
                 monitor=rec,
             )
         arm.set_finger_collisions(False, except_bodies=[body])
+        # From here the hand works at the top: the levels far under it carry the block and
+        # do not move (SkillConfig.place_live_levels).
         with _pinned_below(robot, level):
             rec.phase("lower")
             # Down at the near speed to ``lower_slow_m`` over the slot, the tower frozen (it

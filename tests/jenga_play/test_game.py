@@ -149,6 +149,40 @@ def test_a_game_starts_no_attempt_it_has_not_the_time_left_to_finish(monkeypatch
     assert not result.collapsed
 
 
+def test_the_time_an_attempt_needs_follows_the_machines_recent_pace_not_its_slowest_minute(
+    monkeypatch,
+):
+    """A slow spell early in a game (here the first attempt: 40 s for 20 s of simulation)
+    does not decide the end: the next attempt is judged at the recent wall time per
+    simulated second (stop 29's seed 0 stopped with 39 s left, its extractions taking 17 s)."""
+    from jenga_play import game as game_mod
+
+    now = [0.0]
+    monkeypatch.setattr(game_mod, "time", types.SimpleNamespace(perf_counter=lambda: now[0]))
+    took = iter([40.0] + [10.0] * 9)
+
+    def attempt(self, choice, view):
+        self.result.attempts += 1
+        now[0] += next(took)
+        self.robot.world.time_s += 20.0
+        return "aborted_force", False
+
+    monkeypatch.setattr(Game, "_attempt", attempt)
+    config = GameConfig(levels=6, perception="truth", max_wall_s=100.0)
+    strategy = _Scripted(
+        [Choice(f"L{lv}S{sl}", max_force_N=0.1) for lv in (1, 2, 3, 4) for sl in (0, 2)]
+    )
+    game = Game(build_robot(config, 1), strategy, config, seed=1)
+    result = game.play()
+    # At 70 s (30 left) the old rule wanted 40 s; the pace of the four is 70/80 s per
+    # simulated second: 1.2 x 0.875 x 20 = 21 s. At 80 s (0.8): 19.2 s, 20 left, one more;
+    # at 90 s (0.75): 18 s, 10 left, none.
+    assert result.attempts == 6, result.end_reason
+    assert result.wall_s == pytest.approx(90.0)
+    assert result.end_reason.startswith("wall-time limit (100 s) reached: 10 s left")
+    assert "18 s the next turn may take" in result.end_reason
+
+
 @pytest.mark.parametrize("renamed", [False, True], ids=["old-name", "slot-name"])
 def test_a_block_that_falls_off_while_being_placed_is_not_the_tower_falling(monkeypatch, renamed):
     """Jenga's rules do not judge the block being moved: the hand lets it drop beside the
