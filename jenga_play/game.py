@@ -290,6 +290,24 @@ def _left_out_stay(
     return out
 
 
+def _blocks_stay(occ: list[list[int]], cells: Iterable[tuple[int, int]]) -> list[list[int]]:
+    """``occ`` with a block in each of ``cells`` (the slots the robot put its blocks in).
+
+    The robot knows where it put them: it saw each come to rest in its slot. The pipeline
+    reads the placed levels high on the face less surely (seed 5 of stop 29: L25S2, L26S2,
+    placed by the robot, read as gone by two looks, back two looks later, gone again; the
+    game ended with no candidate left at 698 s of 900, believing L25S2 gone). A misread block
+    hides its level's candidates; a hole believed a block costs one attempt, whose hand finds
+    the slot empty.
+    """
+    out = [list(r) for r in occ]
+    for lv, sl in cells:
+        while len(out) <= lv:
+            out.append([0, 0, 0])
+        out[lv][sl] = 1
+    return out
+
+
 def _standing(occ: list[list[int]], memory: list[list[int]]) -> tuple[list[list[int]], int]:
     """``occ`` with every level that could not carry the levels above it taken from memory.
 
@@ -390,6 +408,9 @@ class Game:
         # opponent's move): they stay holes whatever a look says. A hole only seen may be a
         # misread and is looked at again (see perceive).
         self._sure_holes: set[tuple[int, int]] = set()
+        # The slots the robot put its blocks in: blocks whatever a look says, until it takes
+        # one out again or an opponent may have (see perceive).
+        self._placed: set[tuple[int, int]] = set()
         # Whether the opponent moved since the last look (its move explains one new hole).
         self._opponent_moved = False
         self._placed_at: tuple[int, int] | None = None
@@ -482,7 +503,8 @@ class Game:
             # pulled out, which read as holes in every look (measured: one such block cost 20
             # second looks of a game before they were kept here, ahead of the comparison).
             known = self._known_empty(memory, len(look), opponent_moved=opponent_moved)
-            return _left_out_stay(_grid(_holes_stay(look, known)), memory, self._left_out)
+            out = _left_out_stay(_grid(_holes_stay(look, known)), memory, self._left_out)
+            return out if opponent_moved else _blocks_stay(out, self._placed)
 
         if memory is not None:
             occ = kept(occ)
@@ -508,6 +530,8 @@ class Game:
             new_holes = [(lv, s) for lv, s in cells if memory[lv][s] and not occ[lv][s]]
             if opponent_moved and len(new_holes) == 1:
                 self._sure_holes.update(new_holes)
+            # An opponent may have taken a block the robot placed: the looks decided.
+            self._placed = {(lv, sl) for lv, sl in self._placed if lv < len(occ) and occ[lv][sl]}
             self._log_look(memory, looks, occ)
         self.result.perception_cell_errors += _cell_errors(occ, truth)
         self.occupancy = occ
@@ -979,6 +1003,10 @@ class Game:
         """Update what the robot believes by what it did itself."""
         self._left_out.pop(name, None)
         self._sure_holes.add(parse_block_name(name))
+        self._placed.discard(parse_block_name(name))
+        if self.config.place_on_top and self._placed_at is not None:
+            self._placed.add(self._placed_at)
+            self._sure_holes.discard(self._placed_at)
         for grid in (self.occupancy, self.expected):
             if grid is None:
                 continue

@@ -355,6 +355,42 @@ def test_a_hole_only_seen_comes_back_when_two_looks_see_the_block_but_a_hole_wit
         robot.close()
 
 
+def test_a_block_the_robot_placed_stays_a_block_until_an_opponent_may_have_taken_it():
+    """Seed 5 of stop 29 ended with no candidate left at 698 s of 900, believing L25S2 gone:
+    a block the robot had put there itself, read as a hole by two looks (and back, and gone
+    again, in later ones). The robot knows where it put its blocks."""
+    robot = build_robot(GameConfig(levels=6, perception="truth"), 1)
+    looks = []
+
+    def scripted_look(self):
+        self.result.perception_looks += 1
+        return types.SimpleNamespace(occupancy=looks.pop(0), cell_errors=0)
+
+    full = [[1, 1, 1] for _ in range(6)]
+    try:
+        game = Game(robot, _Scripted([]), GameConfig(levels=6, perception="vision"), seed=1)
+        game.expected = [list(r) for r in full]
+        game.__class__ = type("ScriptedEyes", (Game,), {"_look": scripted_look})
+        game._placed_at = (6, 0)
+        game._own_move("L2S1")  # out of L2, onto the new top level, L6S0
+        belief = [[1, 1, 1], [1, 1, 1], [1, 0, 1], [1, 1, 1], [1, 1, 1], [1, 1, 1], [1, 0, 0]]
+        assert game.expected == belief
+        # Every look misses it: the robot keeps it, and needs no second look.
+        looks += [belief[:6], belief[:6]]
+        assert game.perceive() == belief
+        assert game.result.perception_second_looks == 0 and len(looks) == 1
+        assert "L6S0 1>0>1" in game.result.notes[-1]
+        looks.clear()
+        # An opponent moved: two looks that see it gone win (it may have taken it) ...
+        game._opponent_moved = True
+        looks += [belief[:6], belief[:6]]
+        assert game.perceive() == belief[:6]
+        # ... and the slot is no longer one the robot keeps.
+        assert (6, 0) not in game._placed
+    finally:
+        robot.close()
+
+
 def test_a_block_the_robot_left_pulled_out_stays_a_block_whatever_a_look_says():
     memory = [[1, 1, 1], [1, 1, 1], [1, 0, 1]]
     look = [[1, 1, 1], [0, 1, 0], [1, 0, 1]]
