@@ -1001,16 +1001,16 @@ class Game:
 
     def _own_move(self, name: str) -> None:
         """Update what the robot believes by what it did itself."""
+        lv, sl = parse_block_name(name)
         self._left_out.pop(name, None)
-        self._sure_holes.add(parse_block_name(name))
-        self._placed.discard(parse_block_name(name))
+        self._sure_holes.add((lv, sl))
+        self._placed.discard((lv, sl))
         if self.config.place_on_top and self._placed_at is not None:
             self._placed.add(self._placed_at)
             self._sure_holes.discard(self._placed_at)
         for grid in (self.occupancy, self.expected):
             if grid is None:
                 continue
-            lv, sl = parse_block_name(name)
             if lv < len(grid):
                 grid[lv][sl] = 0
             if self.config.place_on_top and self._placed_at is not None:

@@ -252,9 +252,9 @@ class JengaWorld:
         self._rest_samples: collections.deque = collections.deque()
         self._rest_names: tuple[str, ...] = ()
         # Blocks held static for a span of a skill's work (pinned), with their (mass, inertia).
+        self._pinned: dict[int, tuple[float, tuple]] = {}
         # (body, link, block) pairs whose collisions are off (set_pair_collision).
         self._ghost_pairs: set[tuple[int, int, int]] = set()
-        self._pinned: dict[int, tuple[float, tuple]] = {}
         self.frozen_s = 0.0
         self._alone_steps = 0
         self._steps = 0
@@ -656,33 +656,48 @@ class JengaWorld:
         turntable), so that the physics between its ticks is wasted on them. Anything
         within 2 mm of them thaws them, as in :meth:`left_alone`.
         """
+        self._kept |= self._make_static(names, self._frozen)
+
+    def _make_static(self, names: Iterable[str], store: dict[int, tuple[float, tuple]]) -> set[int]:
+        """Make the present ``names`` static, their (mass, inertia) kept in ``store``.
+
+        Blocks already static (frozen or pinned) are left as they are. Blocks on a body with
+        moving links (the turntable's plate) stay dynamic: static blocks on the plate left the
+        arm's servos 0.8 mm off their targets (pybullet solves the two multibodies together),
+        as if held by a spring. Returns those blocks.
+        """
         c = self.client
-        # Blocks on a body with moving links (the turntable's plate) stay dynamic: static
-        # blocks on the plate left the arm's servos 0.8 mm off their targets (pybullet solves
-        # the two multibodies together), as if held by a spring.
         moving = [b for b in self.scene_ids.values() if c.getNumJoints(b) > 0]
         on_moving = self.blocks_near(moving)
-        self._kept |= on_moving
         for name in names:
             body = self.block_ids[name]
             if (
                 name in self.present
+                and body not in store
                 and body not in self._frozen
                 and body not in self._pinned
                 and body not in on_moving
             ):
                 info = c.getDynamicsInfo(body, -1)
-                self._frozen[body] = (info[0], tuple(info[2]))
+                store[body] = (info[0], tuple(info[2]))
                 c.changeDynamics(body, -1, mass=0.0)
+        return on_moving
+
+    def _restore_masses(self, entries: Iterable[tuple[int, tuple[float, tuple]]]) -> None:
+        """Give static blocks their (mass, inertia) back, at rest."""
+        c = self.client
+        for body, (mass, inertia) in entries:
+            c.changeDynamics(body, -1, mass=mass, localInertiaDiagonal=inertia)
+            c.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
 
     @contextlib.contextmanager
     def pinned(self, names: Iterable[str]) -> Iterator[None]:
         """Hold present blocks static for a span: the far field of a skill's work.
 
-        A pull or a placement moves the blocks near it; the levels far below it carry the
-        load and do not move, but each of their contacts costs the solver as much as one
-        that matters (the step of an 18-level tower costs about linearly in its dynamic
-        blocks: 2.7 ms whole, 1.6 ms with levels 1-8 static). Pinned blocks are static
+        A placement moves the blocks near it; the levels far below it carry the load and do
+        not move, but each of their contacts costs the solver as much as one that matters
+        (the step of an 18-level tower costs about linearly in its dynamic blocks: 2.69 ms
+        whole, 1.55 ms with levels 1-8 static). Pinned blocks are static
         bodies the others rest on, as on the table; unlike :meth:`left_alone`'s freeze,
         nothing coming near them thaws them, and :meth:`thaw` leaves them. Blocks on the
         turntable's plate stay dynamic (see :meth:`freeze_blocks`). The span's end gives
@@ -690,17 +705,9 @@ class JengaWorld:
         restored state, ends its pin.
         """
         self.thaw()
-        c = self.client
-        moving = [b for b in self.scene_ids.values() if c.getNumJoints(b) > 0]
-        on_moving = self.blocks_near(moving)
-        added = []
-        for name in names:
-            body = self.block_ids[name]
-            if name in self.present and body not in self._pinned and body not in on_moving:
-                info = c.getDynamicsInfo(body, -1)
-                self._pinned[body] = (info[0], tuple(info[2]))
-                c.changeDynamics(body, -1, mass=0.0)
-                added.append(body)
+        added: dict[int, tuple[float, tuple]] = {}
+        self._make_static(names, added)
+        self._pinned.update(added)
         try:
             yield
         finally:
@@ -713,19 +720,12 @@ class JengaWorld:
         return frozenset(self._name_of[b] for b in self._pinned)
 
     def _unpin(self, bodies: Iterable[int]) -> None:
-        c = self.client
-        for body in bodies:
-            entry = self._pinned.pop(body, None)
-            if entry is not None:
-                c.changeDynamics(body, -1, mass=entry[0], localInertiaDiagonal=entry[1])
-                c.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        # A pinned block taken out since (parked) is no longer in _pinned: it stays massless.
+        self._restore_masses([(b, self._pinned.pop(b)) for b in list(bodies) if b in self._pinned])
 
     def thaw(self) -> None:
         """Give frozen blocks their masses back (see :meth:`left_alone`); idempotent."""
-        c = self.client
-        for body, (mass, inertia) in self._frozen.items():
-            c.changeDynamics(body, -1, mass=mass, localInertiaDiagonal=inertia)
-            c.resetBaseVelocity(body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+        self._restore_masses(self._frozen.items())
         self._frozen = {}
         self._kept = set()
         self._rest_samples.clear()
