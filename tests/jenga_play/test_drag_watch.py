@@ -122,6 +122,46 @@ def test_the_near_side_camera_sees_a_block_above_turned_by_its_end_the_far_one_c
     assert "level 10 (near face)" in both.reason, both.reason
 
 
+def test_every_block_end_beside_a_side_pull_is_read_when_it_turns(robot):
+    # Each block of the levels above and below a side block, turned about its far end until
+    # its near end has gone 1.5 mm toward the arm. The watch had one set of tracks for the
+    # whole band, most of them on the pulled block's own side (left out), and read 0.03 mm
+    # for L8S0 and L10S0 and 0.01 mm for L10S2: kimura2010 seeds 2 and 6 fell when a pull of
+    # L22S0 turned L23S2 5 mm while the watch read 0.37 mm. Now each end is watched on its
+    # own, by its side edges and its point tracks (measured: 1.50-1.70 mm).
+    w, name = robot.world, "L9S0"
+    robot.face_block(name)
+    axis = side_face(w, name)[2]
+    toward = axis if axis[1] < 0 else -axis
+    block = np.asarray(w.block_pose(name)[0])
+    read = {}
+    for other in [f"L{lv}S{s}" for lv in (8, 10) for s in range(3)]:
+        body = w.block_ids[other]
+        start, orn = w.block_pose(other)
+        along = np.asarray(pybullet.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 0]
+        ends = [np.asarray(start) + k * along * 0.0375 for k in (-1, 1)]
+        pivot = max(ends, key=lambda e: np.linalg.norm((e - block)[:2]))
+        watch = DragWatch(w, name, 1.0, rng=np.random.default_rng(0))
+        truth = TruthDragWatch(w, name, 1.0)
+        t = w.time_s
+        watch(t, 0.0), truth(t, 0.0)
+        for i, shift_mm in enumerate([0.75, 1.5], start=1):
+            turn = np.sign(np.cross(start - pivot, toward)[2]) * shift_mm / 75.0
+            yaw = pybullet.getQuaternionFromEuler([0.0, 0.0, turn])
+            pos = pivot + np.asarray(pybullet.rotateVector(yaw, (start - pivot).tolist()))
+            w.client.resetBasePositionAndOrientation(
+                body, pos.tolist(), pybullet.multiplyTransforms([0, 0, 0], yaw, [0, 0, 0], orn)[1]
+            )
+            stop = watch(t + 0.1 * i, 0.0)
+            truth(t + 0.1 * i, 0.0)
+        w.client.resetBasePositionAndOrientation(body, list(start), orn)
+        read[other] = (watch.series[-1][1], truth.series[-1][1], stop)
+    for seen, true, stop in read.values():
+        assert true == pytest.approx(1.5, abs=0.02), read
+        assert seen == pytest.approx(1.5, abs=0.3), read
+        assert stop, read
+
+
 def test_a_drag_watch_watches_named_faces_only():
     with pytest.raises(JengaError, match="faces"):
         DragWatchConfig(faces=("top",))
@@ -132,7 +172,7 @@ def test_a_drag_watch_watches_named_faces_only():
 def test_the_near_side_camera_does_not_read_the_pulled_block_as_a_drag():
     # On a side block's own side the pulled level's band is the pulled block: tracks on the
     # gaps beside it moved with it (seed 0's L10S0 came out with the level above still, truth
-    # 0.08 mm, while the near face read 1.14 mm and would have stopped it; now 0.22 mm).
+    # 0.08 mm, while the near face read 1.14 mm and would have stopped it; now 0.13 mm).
     r = _robot()
     try:
         w, name = r.world, "L10S0"
