@@ -39,6 +39,7 @@ watch with a 1 mm threshold stops well short of 5 mm.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -205,6 +206,17 @@ def _band_corners(
     return np.array([far + up * z0, near + up * z0, near + up * z1, far + up * z1])
 
 
+def _slot_at(world: JengaWorld, level: int, column: int, toward: np.ndarray, rot) -> int:
+    """The slot of ``level`` whose end is the face's ``column`` (thirds, u toward the arm)."""
+    spec = world.spec
+    for slot in range(3):
+        centre = rot @ np.array([*spec.slot_center_xy_m(level, slot), 0.0])
+        u_m = float(centre @ toward) + spec.face_width_m / 2.0
+        if min(int(u_m // (spec.face_width_m / 3.0)), 2) == column:
+            return slot
+    raise JengaError(f"no slot of level {level} at column {column} of the face")
+
+
 class _Face:
     """One side face's camera, and a watch on each block end of the watched levels.
 
@@ -212,7 +224,14 @@ class _Face:
     frame shows them, else by its own point tracks.
     """
 
-    def __init__(self, world: JengaWorld, name: str, near: bool, config: DragWatchConfig):
+    def __init__(
+        self,
+        world: JengaWorld,
+        name: str,
+        near: bool,
+        config: DragWatchConfig,
+        occupancy: Sequence[Sequence[int | None]] | None = None,
+    ):
         level, slot = parse_block_name(name)
         lo, hi = max(level - 1, 0), min(level + 1, world.levels - 1)
         self.label = "near" if near else "far"
@@ -232,6 +251,8 @@ class _Face:
         self.to_strip = scale @ band.image_to_plane
         self.strip_to_image = to_image @ np.linalg.inv(scale)
         self.strip_size = (round((width_mm + 2 * pad) * s), round((hi - lo + 1) * h_mm * s))
+        toward = axis if axis[1] < 0 else -axis  # u grows toward the arm (_band_corners)
+        rot = rotate_z(world.tower_yaw_rad())
         self.monitors: dict[tuple[int, int], MotionMonitor] = {}
         self.rows: dict[tuple[int, int], tuple[int, int]] = {}
         self.sides_px: dict[tuple[int, int], tuple[float, float]] = {}
@@ -242,6 +263,11 @@ class _Face:
             v0 += margin_mm if lv > level else 0.0
             v1 -= margin_mm if lv < level else 0.0
             for c in range(3):
+                # An empty slot is no block end: through it the far side shows, and the
+                # hole's walls in perspective (seed 0's L2S1 over its taken L1S1 read 2.1 mm).
+                slot_there = _slot_at(world, lv, c, toward, rot)
+                if occupancy is not None and occupancy[lv][slot_there] == 0:
+                    continue
                 u0, u1 = c * width_mm / 3.0, (c + 1) * width_mm / 3.0
                 rect = np.float32([[u0, v0], [u1, v0], [u1, v1], [u0, v1]])
                 polygon = cv2.perspectiveTransform(rect[None], to_image)[0]
@@ -373,6 +399,10 @@ class DragWatch(_TopWatch):
         The side cameras.
     rng : numpy.random.Generator
         Sensor noise.
+    occupancy : sequence of sequences of int, optional
+        What the robot believes of the tower (levels x 3, 0 for an empty slot, as a game's
+        perception gives it): the ends of slots it believes empty are not watched. None
+        watches every end.
     """
 
     source = ", side camera"
@@ -385,11 +415,13 @@ class DragWatch(_TopWatch):
         *,
         config: DragWatchConfig = DragWatchConfig(),
         rng: np.random.Generator,
+        occupancy: Sequence[Sequence[int | None]] | None = None,
     ) -> None:
         super().__init__(world, threshold_mm, PullWatchConfig(every_s=config.every_s))
         self.name = name
         self.drag_config = config
         self.rng = rng
+        self.occupancy = occupancy
         self.faces: list[_Face] = []
         self.worst = ""
 
@@ -397,7 +429,7 @@ class DragWatch(_TopWatch):
         # The skill turns the table to the block after the watch is made: the cameras are
         # aimed with the reference frame, when the pull begins.
         self.faces = [
-            _Face(self.world, self.name, f == "near", self.drag_config)
+            _Face(self.world, self.name, f == "near", self.drag_config, self.occupancy)
             for f in self.drag_config.faces
         ]
 
