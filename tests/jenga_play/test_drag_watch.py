@@ -162,6 +162,27 @@ def test_every_block_end_beside_a_side_pull_is_read_when_it_turns(robot):
         assert stop, read
 
 
+def test_a_slot_believed_empty_is_not_watched(robot):
+    # Through a hole the far side shows, and the hole's walls in perspective: seed 0's L2S1,
+    # pulled over its own taken L1S1, read 2.1 mm of "drag" there and was stopped.
+    w, name = robot.world, "L9S0"
+    robot.face_block(name)
+    occupancy = [[1, 1, 1] for _ in range(w.levels)]
+    occupancy[10][0] = 0
+    full = DragWatch(w, name, 1.0, rng=np.random.default_rng(0))
+    holed = DragWatch(w, name, 1.0, rng=np.random.default_rng(0), occupancy=occupancy)
+    t = w.time_s
+    full(t, 0.0), holed(t, 0.0)
+    # The column of L10S0's end on each face: where its centre is along the pull.
+    axis = side_face(w, name)[2]
+    toward = axis if axis[1] < 0 else -axis
+    u_mm = (np.asarray(w.block_pose("L10S0")[0]) @ toward) * 1000 + 37.5
+    column = int(u_mm // 25.0)
+    for f_full, f_holed in zip(full.faces, holed.faces, strict=True):
+        assert set(f_full.end_mm) == {(lv, c) for lv in (8, 10) for c in range(3)}
+        assert set(f_holed.end_mm) == set(f_full.end_mm) - {(10, column)}
+
+
 def test_a_drag_watch_watches_named_faces_only():
     with pytest.raises(JengaError, match="faces"):
         DragWatchConfig(faces=("top",))
