@@ -245,7 +245,8 @@ class _Face:
         band = TowerRegion.from_face_corners(corners, (width_mm, (hi - lo + 1) * h_mm))
         to_image = np.linalg.inv(band.image_to_plane)
         # The strip reaches past the face's sides: the outer ends' edges are the tower's
-        # silhouette, and a dragged end goes beyond it.
+        # silhouette, and a dragged end goes beyond it. On the arm's side the hand is beside
+        # the silhouette and goes away with the pull: an end reads the edge that moved less.
         s, pad = _STRIP_PX_PER_MM, _EDGE_SEARCH_MM
         scale = np.array([[s, 0.0, s * pad], [0.0, s, 0.0], [0.0, 0.0, 1.0]])
         self.to_strip = scale @ band.image_to_plane
@@ -291,7 +292,7 @@ class _Face:
         """The drag seen from this face now (mm), or None when every end lost its tracks.
 
         Each block end reads its displacement along the pull since the first frame two
-        ways: the larger shift of its side edges and its point tracks' median; the larger
+        ways: the smaller shift of its side edges and its point tracks' median; the larger
         of the two is the end's. A reading lost this frame keeps its last value; an end
         with neither edges nor features at the first frame is not watched.
         """
@@ -330,10 +331,11 @@ class _Face:
             before = self.edge_last_px[key]
             last = tuple(p if p is not None else q for p, q in zip(now, before, strict=True))
             self.edge_last_px[key] = last
-            # The edge that moved most: where two ends touch, one edge is both theirs, and
-            # an end dragged off its neighbour leaves that edge behind.
+            # Both edges of a block end move with it: the one that moved less is the end's
+            # (an edge that hops to something else beside it, the hand or a gap's far side,
+            # does not make a drag on its own).
             shifts = np.subtract(last, self.edge_ref_px[key]) / _STRIP_PX_PER_MM
-            self.edge_mm[key] = float(shifts[np.argmax(np.abs(shifts))])
+            self.edge_mm[key] = float(shifts[np.argmin(np.abs(shifts))])
             seen = True
         for key in self.edges:
             middle = 0.5 * sum(self.rows[key])
