@@ -14,15 +14,19 @@ turntable's angle and the block's level, what a real rig knows) renders the face
 its side edges, followed as 1-D features in the band rectified to the face plane
 (:mod:`jenga_vision.end_edges`; a blank end has nothing else to hold), and its own
 Shi-Tomasi features tracked with pyramidal Lucas-Kanade flow
-(:class:`jenga_vision.motion.MotionMonitor`, one per end). The end reads the larger of the
-two displacements along the pull, the face the largest end; above the choice's threshold
-the pull is aborted. One set of tracks for the whole band (as it was) put its features
-where the texture was strongest, on the near face the pulled block's own side, left out,
-and a blank end has no features worth the name. A block of the levels beside a pull turned
-1.5 mm by its end nearer the pulled block (48 cases per tower: four pulls, six blocks, two
-ways): the band's tracks read under the 1 mm threshold in 20 cases on seed 0's tower and 32
-on seed 3's; each end on its own, 0 and 4 (seed 3's centre ends turned into a neighbour,
-which a real drag pushes along with them).
+(:class:`jenga_vision.motion.MotionMonitor`, one per end). By its edges an end reads the one
+that moved less (both move with it; one that hops to the hand beside the silhouette, or to a
+gap's far side, made false drags in games), by its tracks their median; the end reads the
+larger of the two, the face its largest end; above the choice's threshold the pull is
+aborted. Ends of slots the robot believes empty are not watched, and a table turned since
+the reference (a centre block's half turn) is watched afresh. One set of tracks for the
+whole band (as it was) put its features where the texture was strongest, on the near face
+the pulled block's own side, left out, and a blank end has no features worth the name. A
+block of the levels beside a pull turned 1.5 mm by its end nearer the pulled block (48
+cases per tower: four pulls, six blocks, two ways; ``tools/drag_turn_probe.py``): the band's
+tracks read under the 1 mm threshold in 20 cases on seed 0's tower and 32 on seed 3's; each
+end on its own, 4 and 5 (among them an outer end on the arm's side dragged off its
+neighbour alone: its inner edge is lost in a gap of its own shade).
 
 Both side faces are watched: a side block's pull drags the end of each block above it that
 lies over it, which turns that block about its other end (measured: kimura2010 seed 1's L17S2
@@ -385,6 +389,17 @@ class _Face:
         return FaceTracks(image_xy(refs), image_xy(nows))
 
 
+def _turned(world: JengaWorld, yaw_rad: float) -> bool:
+    """Whether the table has turned since it stood at ``yaw_rad``.
+
+    The cameras are aimed with the reference frame; a centre block's skill turns the table
+    half a turn between push and pull, after the watch's ``restart``, and a reference taken
+    before the turn compared the pull's frames with another view (seed 1's L10S1 read
+    1.06 mm in the first frame after the turn and was stopped).
+    """
+    return abs(math.remainder(world.tower_yaw_rad() - yaw_rad, math.tau)) > 1e-3
+
+
 class DragWatch(_TopWatch):
     """An abort check for a pull: the largest drag of a block end of the levels beside it.
 
@@ -424,12 +439,20 @@ class DragWatch(_TopWatch):
         self.drag_config = config
         self.rng = rng
         self.occupancy = occupancy
+        self._yaw_rad = 0.0
         self.faces: list[_Face] = []
         self.worst = ""
+
+    def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
+        """Look when a frame is due (afresh if the table turned since the reference)."""
+        if self.faces and _turned(self.world, self._yaw_rad):
+            self.restart()
+        return super().__call__(t_s, force_N, robot)
 
     def _start(self) -> None:
         # The skill turns the table to the block after the watch is made: the cameras are
         # aimed with the reference frame, when the pull begins.
+        self._yaw_rad = self.world.tower_yaw_rad()
         self.faces = [
             _Face(self.world, self.name, f == "near", self.drag_config, self.occupancy)
             for f in self.drag_config.faces
@@ -474,15 +497,23 @@ class TruthDragWatch(_TopWatch):
         super().__init__(world, threshold_mm, PullWatchConfig(every_s=config.every_s))
         self.name = name
         self._start: dict[str, np.ndarray] = {}
+        self._yaw_rad = 0.0
         self._axis = np.zeros(3)
         self.worst = ""
 
     def _forget(self) -> None:
         self._start = {}
 
+    def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
+        """Look when a frame is due (afresh if the table turned since the reference)."""
+        if self._start and _turned(self.world, self._yaw_rad):
+            self.restart()
+        return super().__call__(t_s, force_N, robot)
+
     def _measure(self) -> float:
         w = self.world
         if not self._start:
+            self._yaw_rad = w.tower_yaw_rad()
             level, _ = parse_block_name(self.name)
             self._axis = side_face(w, self.name)[2]
             self._start = {
