@@ -10,23 +10,10 @@ a drag moves them sideways in the image, across the camera's view.
 
 During the pull the camera (on a pan-tilt head, aimed at the pulled level from the
 turntable's angle and the block's level, what a real rig knows) renders the face every
-``every_s``. Each block end of the levels above and below is watched on its own, two ways:
-its side edges, followed as 1-D features in the band rectified to the face plane
-(:mod:`jenga_vision.end_edges`; a blank end has nothing else to hold), and its own
-Shi-Tomasi features tracked with pyramidal Lucas-Kanade flow
-(:class:`jenga_vision.motion.MotionMonitor`, one per end). By its edges an end reads the one
-that moved less (both move with it; one that hops to the hand beside the silhouette, or to a
-gap's far side, made false drags in games), by its tracks their median; the end reads the
-larger of the two, the face its largest end; above the choice's threshold the pull is
-aborted. Ends of slots the robot believes empty are not watched, and a table turned since
-the reference (a centre block's half turn) is watched afresh. One set of tracks for the
-whole band (as it was) put its features where the texture was strongest, on the near face
-the pulled block's own side, left out, and a blank end has no features worth the name. A
-block of the levels beside a pull turned 1.5 mm by its end nearer the pulled block (48
-cases per tower: four pulls, six blocks, two ways; ``tools/drag_turn_probe.py``): the band's
-tracks read under the 1 mm threshold in 20 cases on seed 0's tower and 32 on seed 3's; each
-end on its own, 4 and 5 (among them an outer end on the arm's side dragged off its
-neighbour alone: its inner edge is lost in a gap of its own shade).
+``every_s``; :class:`jenga_vision.motion.MotionMonitor` tracks Shi-Tomasi features on the
+band of the levels above and below with pyramidal Lucas-Kanade flow, and each block end of
+those levels reads the median of its tracks' displacement along the pull. The largest is the
+drag; above the choice's threshold the pull is aborted.
 
 Both side faces are watched: a side block's pull drags the end of each block above it that
 lies over it, which turns that block about its other end (measured: kimura2010 seed 1's L17S2
@@ -43,48 +30,26 @@ watch with a 1 mm threshold stops well short of 5 mm.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from jenga_play.pull_watch import PullWatchConfig, _TopWatch, render_top
 from jenga_play.skills import block_axis_3d
-from jenga_vision.end_edges import EndEdges, find_end_edges, gradient_profile, track_end_edges
 from jenga_vision.errors import JengaError
-from jenga_vision.motion import FeaturelessError, MotionConfig, MotionMonitor, TowerRegion
+from jenga_vision.motion import MotionConfig, MotionMonitor, MotionResult, TowerRegion
 from jenga_vision.tower import parse_block_name
 from render.camera import CameraConfig, make_camera
 from render.turntable import rotate_z
 from render.world import JengaWorld
 
-__all__ = ["DragWatch", "DragWatchConfig", "FaceTracks", "TruthDragWatch", "side_face"]
+__all__ = ["DragWatch", "DragWatchConfig", "TruthDragWatch", "side_face"]
 
-#: Each watched block end has its own tracks: features half a tracking window inside the
-#: end (a window on the seam between two ends sees both). One set of features for the whole
-#: band went where the texture was strongest, and on the near face that was the pulled
-#: block's own side, left out: the outer ends of the level above kept fewer than four tracks
-#: and were never read (measured on seed 0's L9S0: L10S0 and L10S2 turned 1.5 mm by their
-#: near ends read 0.03 and 0.01 mm; kimura2010 seeds 2 and 6 fell when a pull of L22S0
-#: turned L23S2 5 mm while the watch read 0.37 mm).
-_END_MOTION = MotionConfig(inset_px=6, max_features=40, min_features=4, roi_margin_px=24)
+#: Fewer tracks than this on a block end and its own median is not taken.
+_MIN_END_TRACKS = 4
 
-#: A blank end has nothing for point tracks but its side edges, and a drag moves exactly
-#: those (:mod:`jenga_vision.end_edges`): the band is rectified at this scale ...
-_STRIP_PX_PER_MM = 4.0
-#: ... each end's rows, less this at top and bottom (the horizontal gaps), make its profile;
-_EDGE_ROW_INSET_MM = 1.5
-#: its edges are looked for this far from the face's thirds (a dispersed tower's ends sit
-#: within a few millimetres of them: measured spread of block offsets, 1-2 mm) ...
-_EDGE_SEARCH_MM = 4.0
-#: ... and followed this far between frames (a drag moves ~0.7 mm per 0.1 s frame).
-_EDGE_STEP_MM = 2.0
-#: Weaker edges are not followed (grey levels per strip pixel): a faint step between two
-#: ends of a like shade sits among wood-grain peaks of 1-2.5, and a 4.1 one hopped 0.5 mm
-#: to a grain peak for a frame (seed 0's L10S0 pull, far face); gaps and the silhouette
-#: measure 10-50.
-_EDGE_MIN_STRENGTH = 8.0
+#: Features half a tracking window inside the band, so that none sees the pulled level.
+_BAND_MOTION = MotionConfig(inset_px=6, max_features=200, min_features=8)
 
 #: Tracks that start this close to the pulled block's band are left out (on the face where it
 #: is the pulled level's visible block, a side block's own side): the gaps between
@@ -92,14 +57,6 @@ _EDGE_MIN_STRENGTH = 8.0
 #: which on the near face moves with the pull (measured in games: 1.0-1.2 mm read on the near
 #: face while no block beside the pulled one moved more than 0.26 mm).
 _PULLED_MARGIN_MM = 3.0
-
-
-@dataclass(frozen=True)
-class FaceTracks:
-    """A face's tracks in one frame, every watched end's together (what a recording draws)."""
-
-    reference_xy: np.ndarray
-    points_xy: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -210,194 +167,80 @@ def _band_corners(
     return np.array([far + up * z0, near + up * z0, near + up * z1, far + up * z1])
 
 
-def _slot_at(world: JengaWorld, level: int, column: int, toward: np.ndarray, rot) -> int:
-    """The slot of ``level`` whose end is the face's ``column`` (thirds, u toward the arm)."""
-    spec = world.spec
-    for slot in range(3):
-        centre = rot @ np.array([*spec.slot_center_xy_m(level, slot), 0.0])
-        u_m = float(centre @ toward) + spec.face_width_m / 2.0
-        if min(int(u_m // (spec.face_width_m / 3.0)), 2) == column:
-            return slot
-    raise JengaError(f"no slot of level {level} at column {column} of the face")
-
-
 class _Face:
-    """One side face's camera, and a watch on each block end of the watched levels.
+    """One side face's camera, band and tracks, and each watched block end's drag."""
 
-    An end is read by its side edges (:mod:`jenga_vision.end_edges`) where the reference
-    frame shows them, else by its own point tracks.
-    """
-
-    def __init__(
-        self,
-        world: JengaWorld,
-        name: str,
-        near: bool,
-        config: DragWatchConfig,
-        occupancy: Sequence[Sequence[int | None]] | None = None,
-    ):
+    def __init__(self, world: JengaWorld, name: str, near: bool, config: DragWatchConfig):
         level, slot = parse_block_name(name)
         lo, hi = max(level - 1, 0), min(level + 1, world.levels - 1)
         self.label = "near" if near else "far"
+        self.lowest = lo
+        self.level = level
         # On a side block's own side, the pulled level's band is the pulled block itself.
-        margin_mm = _PULLED_MARGIN_MM if near and slot != 1 else 0.0
+        self.margin_mm = _PULLED_MARGIN_MM if near and slot != 1 else 0.0
+        self.watched = tuple(lv for lv in (lo, hi) if lv != level)
         centre, normal, axis = side_face(world, name, near=near)
         self.camera = _camera(centre, normal, config)
         corners = self.camera.project(_band_corners(world, centre, axis, level, lo, hi))
-        h_mm = world.spec.block_height_m * 1000.0
-        width_mm = world.spec.face_width_m * 1000.0
-        band = TowerRegion.from_face_corners(corners, (width_mm, (hi - lo + 1) * h_mm))
-        to_image = np.linalg.inv(band.image_to_plane)
-        # The strip reaches past the face's sides: the outer ends' edges are the tower's
-        # silhouette, and a dragged end goes beyond it. On the arm's side the hand is beside
-        # the silhouette and goes away with the pull: an end reads the edge that moved less.
-        s, pad = _STRIP_PX_PER_MM, _EDGE_SEARCH_MM
-        scale = np.array([[s, 0.0, s * pad], [0.0, s, 0.0], [0.0, 0.0, 1.0]])
-        self.to_strip = scale @ band.image_to_plane
-        self.strip_to_image = to_image @ np.linalg.inv(scale)
-        self.strip_size = (round((width_mm + 2 * pad) * s), round((hi - lo + 1) * h_mm * s))
-        toward = axis if axis[1] < 0 else -axis  # u grows toward the arm (_band_corners)
-        rot = rotate_z(world.tower_yaw_rad())
-        self.monitors: dict[tuple[int, int], MotionMonitor] = {}
-        self.rows: dict[tuple[int, int], tuple[int, int]] = {}
-        self.sides_px: dict[tuple[int, int], tuple[float, float]] = {}
-        for lv in (lo, hi):
-            if lv == level:
-                continue
-            v0, v1 = (lv - lo) * h_mm, (lv - lo + 1) * h_mm
-            v0 += margin_mm if lv > level else 0.0
-            v1 -= margin_mm if lv < level else 0.0
-            for c in range(3):
-                # An empty slot is no block end: through it the far side shows, and the
-                # hole's walls in perspective (seed 0's L2S1 over its taken L1S1 read 2.1 mm).
-                slot_there = _slot_at(world, lv, c, toward, rot)
-                if occupancy is not None and occupancy[lv][slot_there] == 0:
-                    continue
-                u0, u1 = c * width_mm / 3.0, (c + 1) * width_mm / 3.0
-                rect = np.float32([[u0, v0], [u1, v0], [u1, v1], [u0, v1]])
-                polygon = cv2.perspectiveTransform(rect[None], to_image)[0]
-                # The end's plane coordinates are the band's: u along the pull.
-                region = TowerRegion(polygon.astype(np.float32), band.image_to_plane, "face")
-                self.monitors[(lv, c)] = MotionMonitor(region, _END_MOTION)
-                inset = _EDGE_ROW_INSET_MM
-                self.rows[(lv, c)] = (round((v0 + inset) * s), round((v1 - inset) * s))
-                self.sides_px[(lv, c)] = ((u0 + pad) * s, (u1 + pad) * s)
-        self.edges: dict[tuple[int, int], EndEdges] = {}
-        self.edge_ref_px: dict[tuple[int, int], tuple[float, ...]] = {}
-        self.edge_last_px: dict[tuple[int, int], tuple[float, ...]] = {}
-        self.edge_mm: dict[tuple[int, int], float] = {}
-        self.point_mm: dict[tuple[int, int], float] = {}
-        self.end_mm: dict[tuple[int, int], float] = {}
-        self.last: FaceTracks | None = None
+        size_mm = (
+            world.spec.face_width_m * 1000.0,
+            (hi - lo + 1) * world.spec.block_height_m * 1000.0,
+        )
+        self.region = TowerRegion.from_face_corners(corners, size_mm)
+        self.monitor = MotionMonitor(self.region, _BAND_MOTION)
+        self.end_last_mm: dict[tuple[int, int], float] = {}
+        self.end_carry_mm: dict[tuple[int, int], float] = {}
+        self.last: MotionResult | None = None
         self.image: np.ndarray | None = None
         self.worst = ""
 
     def measure(self, world: JengaWorld, rng: np.random.Generator, noise_sd: float):
-        """The drag seen from this face now (mm), or None when every end lost its tracks.
-
-        Each block end reads its displacement along the pull since the first frame two
-        ways: the smaller shift of its side edges and its point tracks' median; the larger
-        of the two is the end's. A reading lost this frame keeps its last value; an end
-        with neither edges nor features at the first frame is not watched.
-        """
+        """The drag seen from this face now (mm), or None for a lost frame."""
         self.image = render_top(world, self.camera, rng=rng, noise_sd=noise_sd)
-        gray = self.image if self.image.ndim == 2 else cv2.cvtColor(self.image, cv2.COLOR_RGB2GRAY)
-        strip = cv2.warpPerspective(gray, self.to_strip, self.strip_size, flags=cv2.INTER_LINEAR)
-        first = self.last is None
-        seen, refs, nows = False, [], []
-        for key, (r0, r1) in self.rows.items():
-            g = gradient_profile(strip[r0:r1], sigma_px=1.0)
-            if first:
-                left, right = self.sides_px[key]
-                found = find_end_edges(
-                    g,
-                    left_px=left,
-                    right_px=right,
-                    search_px=_EDGE_SEARCH_MM * _STRIP_PX_PER_MM,
-                    min_strength=_EDGE_MIN_STRENGTH,
-                )
-                if found.positions_px:
-                    self.edges[key] = found
-                    self.edge_ref_px[key] = self.edge_last_px[key] = found.positions_px
-                    self.edge_mm[key] = 0.0
-                    seen = True
-                continue
-            if key not in self.edges:
-                continue
-            now = track_end_edges(
-                g,
-                self.edges[key],
-                last_px=self.edge_last_px[key],
-                search_px=_EDGE_STEP_MM * _STRIP_PX_PER_MM,
-            )
-            if all(p is None for p in now):
-                continue
-            before = self.edge_last_px[key]
-            last = tuple(p if p is not None else q for p, q in zip(now, before, strict=True))
-            self.edge_last_px[key] = last
-            # Both edges of a block end move with it: the one that moved less is the end's
-            # (an edge that hops to something else beside it, the hand or a gap's far side,
-            # does not make a drag on its own).
-            shifts = np.subtract(last, self.edge_ref_px[key]) / _STRIP_PX_PER_MM
-            self.edge_mm[key] = float(shifts[np.argmin(np.abs(shifts))])
-            seen = True
-        for key in self.edges:
-            middle = 0.5 * sum(self.rows[key])
-            refs.append([(u, middle) for u in self.edge_ref_px[key]])
-            nows.append([(u, middle) for u in self.edge_last_px[key]])
-        for key, monitor in list(self.monitors.items()):
-            try:
-                result = monitor.update(self.image)
-            except FeaturelessError:
-                del self.monitors[key]
-                continue
-            if result.state == "reference":
-                self.point_mm.setdefault(key, 0.0)
-                seen = True
-            elif result.displacement_mm is not None:
-                self.point_mm[key] = float(result.displacement_mm[0])
-                seen = True
-            refs.append(np.asarray(result.reference_xy, float).reshape(-1, 2))
-            nows.append(np.asarray(result.points_xy, float).reshape(-1, 2))
-        if refs:
-            self.last = self._tracks(refs, nows, len(self.edges))
-        # Edges and point tracks each fail by reading too little (a shared edge left
-        # behind, a blank end's tracks lost), seldom by reading too much: the larger wins.
-        self.end_mm = {
-            k: max(self.edge_mm.get(k, 0.0), self.point_mm.get(k, 0.0), key=abs)
-            for k in self.edge_mm.keys() | self.point_mm.keys()
-        }
-        if not seen:
+        result = self.monitor.update(self.image)
+        self.last = result
+        if result.movement_mm is None:
+            if result.reselected:
+                self.end_carry_mm = dict(self.end_last_mm)
             return None
-        if not self.end_mm:
+        return self._end_drag_mm(world, result)
+
+    def _end_drag_mm(self, world: JengaWorld, result: MotionResult) -> float:
+        """The largest median displacement along the pull of one block end (mm).
+
+        Tracks on the pulled level's band are left out (its outer block's side face; the
+        pulled block itself may be behind it). Of the levels above and below, each block end
+        (a third of the face's width) reads the median of the tracks that started on it.
+        """
+        spec = world.spec
+        ref, now = np.asarray(result.reference_xy, float), np.asarray(result.points_xy, float)
+        h_mm, third_mm = spec.block_height_m * 1000.0, spec.face_width_m * 1000.0 / 3.0
+        measured: dict[tuple[int, int], float] = {}
+        if len(ref) >= _MIN_END_TRACKS and ref.shape == now.shape:
+            start = self.region.to_plane(ref)
+            moved = self.region.to_plane(now) - start
+            row = self.lowest + np.floor(start[:, 1] / h_mm).astype(int)
+            col = np.clip(np.floor(start[:, 0] / third_mm).astype(int), 0, 2)
+            pulled_lo = (self.level - self.lowest) * h_mm
+            clear = (start[:, 1] < pulled_lo - self.margin_mm) | (
+                start[:, 1] > pulled_lo + h_mm + self.margin_mm
+            )
+            for lv in self.watched:
+                for c in range(3):
+                    on = (row == lv) & (col == c) & clear
+                    if np.count_nonzero(on) >= _MIN_END_TRACKS:
+                        measured[(lv, c)] = float(np.median(moved[on, 0]))
+        now_mm = dict(self.end_last_mm)
+        for key, value in measured.items():
+            now_mm[key] = value + self.end_carry_mm.get(key, 0.0)
+        self.end_last_mm = now_mm
+        if result.reselected:
+            self.end_carry_mm = dict(now_mm)
+        if not now_mm:
             return 0.0
-        key = max(self.end_mm, key=lambda k: abs(self.end_mm[k]))
+        key = max(now_mm, key=lambda k: abs(now_mm[k]))
         self.worst = f"level {key[0]}"
-        return abs(self.end_mm[key])
-
-    def _tracks(self, refs: list, nows: list, n_edge_ends: int) -> FaceTracks:
-        """All ends' tracks in image pixels (edges at the middle row of their end)."""
-
-        def image_xy(parts: list) -> np.ndarray:
-            pts = [np.asarray(p, np.float64).reshape(-1, 2) for p in parts]
-            edge = np.vstack(pts[:n_edge_ends]) if n_edge_ends else np.zeros((0, 2))
-            if len(edge):
-                edge = cv2.perspectiveTransform(edge[None], self.strip_to_image)[0]
-            rest = np.vstack(pts[n_edge_ends:]) if len(pts) > n_edge_ends else np.zeros((0, 2))
-            return np.vstack([edge, rest])
-
-        return FaceTracks(image_xy(refs), image_xy(nows))
-
-
-def _turned(world: JengaWorld, yaw_rad: float) -> bool:
-    """Whether the table has turned since it stood at ``yaw_rad``.
-
-    The cameras are aimed with the reference frame; a centre block's skill turns the table
-    half a turn between push and pull, after the watch's ``restart``, and a reference taken
-    before the turn compared the pull's frames with another view (seed 1's L10S1 read
-    1.06 mm in the first frame after the turn and was stopped).
-    """
-    return abs(math.remainder(world.tower_yaw_rad() - yaw_rad, math.tau)) > 1e-3
+        return abs(now_mm[key])
 
 
 class DragWatch(_TopWatch):
@@ -416,10 +259,6 @@ class DragWatch(_TopWatch):
         The side cameras.
     rng : numpy.random.Generator
         Sensor noise.
-    occupancy : sequence of sequences of int, optional
-        What the robot believes of the tower (levels x 3, 0 for an empty slot, as a game's
-        perception gives it): the ends of slots it believes empty are not watched. None
-        watches every end.
     """
 
     source = ", side camera"
@@ -432,29 +271,19 @@ class DragWatch(_TopWatch):
         *,
         config: DragWatchConfig = DragWatchConfig(),
         rng: np.random.Generator,
-        occupancy: Sequence[Sequence[int | None]] | None = None,
     ) -> None:
         super().__init__(world, threshold_mm, PullWatchConfig(every_s=config.every_s))
         self.name = name
         self.drag_config = config
         self.rng = rng
-        self.occupancy = occupancy
-        self._yaw_rad = 0.0
         self.faces: list[_Face] = []
         self.worst = ""
-
-    def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
-        """Look when a frame is due (afresh if the table turned since the reference)."""
-        if self.faces and _turned(self.world, self._yaw_rad):
-            self.restart()
-        return super().__call__(t_s, force_N, robot)
 
     def _start(self) -> None:
         # The skill turns the table to the block after the watch is made: the cameras are
         # aimed with the reference frame, when the pull begins.
-        self._yaw_rad = self.world.tower_yaw_rad()
         self.faces = [
-            _Face(self.world, self.name, f == "near", self.drag_config, self.occupancy)
+            _Face(self.world, self.name, f == "near", self.drag_config)
             for f in self.drag_config.faces
         ]
 
@@ -497,23 +326,15 @@ class TruthDragWatch(_TopWatch):
         super().__init__(world, threshold_mm, PullWatchConfig(every_s=config.every_s))
         self.name = name
         self._start: dict[str, np.ndarray] = {}
-        self._yaw_rad = 0.0
         self._axis = np.zeros(3)
         self.worst = ""
 
     def _forget(self) -> None:
         self._start = {}
 
-    def __call__(self, t_s: float, force_N: float, robot=None) -> bool:
-        """Look when a frame is due (afresh if the table turned since the reference)."""
-        if self._start and _turned(self.world, self._yaw_rad):
-            self.restart()
-        return super().__call__(t_s, force_N, robot)
-
     def _measure(self) -> float:
         w = self.world
         if not self._start:
-            self._yaw_rad = w.tower_yaw_rad()
             level, _ = parse_block_name(self.name)
             self._axis = side_face(w, self.name)[2]
             self._start = {

@@ -733,7 +733,6 @@ class Game:
                     choice.max_drag_mm,
                     config=cfg.drag_watch,
                     rng=np.random.default_rng([self.seed, r.attempts, 5]),
-                    occupancy=view.occupancy,
                 )
             else:
                 drag = TruthDragWatch(w, choice.name, choice.max_drag_mm, config=cfg.drag_watch)

@@ -10,7 +10,9 @@ those. So the edges are measured as 1-D features: the column profile of the end'
 peak of that derivative near each side of the end, of the sign found in the reference.
 
 The functions work on a strip already rectified to the face plane (columns along the pull,
-a known number of pixels per millimetre), as :func:`cv2.warpPerspective` gives it.
+a known number of pixels per millimetre), as :func:`cv2.warpPerspective` gives it. Stop 31's
+drag watch of each block end on its own used them (commit 41830e5, not the default: its games
+had false drags; see the README).
 """
 
 from __future__ import annotations

@@ -76,7 +76,7 @@ def _call(original):
                 ends = [
                     f.label
                     + ":"
-                    + ",".join(f"L{lv}c{c}={v:.2f}" for (lv, c), v in f.end_mm.items())
+                    + ",".join(f"L{lv}c{c}={v:.2f}" for (lv, c), v in f.end_last_mm.items())
                     for f in self.faces
                 ]
                 extra = " " + " ".join(ends)

@@ -4,8 +4,9 @@ Usage: ``python tools/drag_turn_probe.py SEED``. On the seed's fresh 18-level to
 game's look), for pulls of L9S0, L9S2, L10S0 and L10S2, each block of the levels above and
 below is turned about its end farther from the pulled block until its nearer end has gone
 0.75 and then 1.5 mm along the pull, toward the arm and away; printed: the watch's reading
-after 1.5 mm beside the truth. The figures in :mod:`jenga_play.drag_watch` come from it
-(seeds 0 and 3, against the build before each end was watched on its own).
+after 1.5 mm beside the truth. Seed 0: the band's tracks read under the 1 mm threshold in 20
+of the 48 cases, seed 3: 32 (stop 31's watch of each end on its own, commit 41830e5:
+4 and 5).
 """
 
 import sys

@@ -152,79 +152,33 @@ def _turn_read(robot, name: str, other: str, shift_mm: float = 1.5):
     return watch.series[-1][1], truth.series[-1][1], stop
 
 
-@pytest.mark.parametrize("other", ["L8S0", "L8S1", "L8S2", "L10S1", "L10S2"])
+_BLIND = pytest.mark.xfail(strict=True, reason="known blind spot of the band's one set of tracks")
+
+
+@pytest.mark.parametrize(
+    "other",
+    [
+        pytest.param("L8S0", marks=_BLIND),
+        "L8S1",
+        "L8S2",
+        pytest.param("L10S0", marks=_BLIND),
+        "L10S1",
+        pytest.param("L10S2", marks=_BLIND),
+    ],
+)
 def test_every_block_end_beside_a_side_pull_is_read_when_it_turns(robot, other):
     # Each block of the levels above and below a side block, turned about its far end until
-    # its near end has gone 1.5 mm toward the arm. The watch had one set of tracks for the
-    # whole band, most of them on the pulled block's own side (left out), and read 0.03 mm
-    # for L8S0 and L10S0 and 0.01 mm for L10S2: kimura2010 seeds 2 and 6 fell when a pull of
-    # L22S0 turned L23S2 5 mm while the watch read 0.37 mm. Now each end is watched on its
-    # own, by its side edges and its point tracks (measured: 1.46-1.70 mm).
+    # its near end has gone 1.5 mm toward the arm. The watch has one set of tracks for the
+    # whole band, most of them on the pulled block's own side (left out): the outer ends
+    # keep too few and L8S0, L10S0 and L10S2 read 0.03, 0.03 and 0.01 mm (kimura2010 seeds 2
+    # and 6 fell when a pull of L22S0 turned L23S2 5 mm while the watch read 0.37 mm). Stop
+    # 31 watched each end on its own (edges and tracks, jenga_vision.end_edges): every case
+    # read, but games had false drags; see the README.
     robot.face_block("L9S0")
     seen, true, stop = _turn_read(robot, "L9S0", other)
     assert true == pytest.approx(1.5, abs=0.02)
     assert seen == pytest.approx(1.5, abs=0.3)
     assert stop
-
-
-@pytest.mark.xfail(strict=True, reason="known blind spot: an outer end dragged off alone")
-def test_the_outer_end_on_the_arms_side_dragged_off_its_neighbour_alone_is_read(robot):
-    # L10S0's end, on the arm's side of the face, turned 1.5 mm toward the arm away from
-    # L10S1's: its silhouette edge goes with it, but the gap that opens shows a shade like its
-    # own and its inner edge is lost in it, so the end reads the edge that stayed (0.08 mm);
-    # an end reads the edge that moved less because the hand beside the silhouette made
-    # false drags in games when it read the one that moved more.
-    robot.face_block("L9S0")
-    seen, _, stop = _turn_read(robot, "L9S0", "L10S0")
-    assert seen > 1.0 and stop
-
-
-def test_a_slot_believed_empty_is_not_watched(robot):
-    # Through a hole the far side shows, and the hole's walls in perspective: seed 0's L2S1,
-    # pulled over its own taken L1S1, read 2.1 mm of "drag" there and was stopped.
-    w, name = robot.world, "L9S0"
-    robot.face_block(name)
-    occupancy = [[1, 1, 1] for _ in range(w.levels)]
-    occupancy[10][0] = 0
-    full = DragWatch(w, name, 1.0, rng=np.random.default_rng(0))
-    holed = DragWatch(w, name, 1.0, rng=np.random.default_rng(0), occupancy=occupancy)
-    t = w.time_s
-    full(t, 0.0), holed(t, 0.0)
-    # The column of L10S0's end on each face: where its centre is along the pull.
-    axis = side_face(w, name)[2]
-    toward = axis if axis[1] < 0 else -axis
-    u_mm = (np.asarray(w.block_pose("L10S0")[0]) @ toward) * 1000 + 37.5
-    column = int(u_mm // 25.0)
-    for f_full, f_holed in zip(full.faces, holed.faces, strict=True):
-        assert set(f_full.end_mm) == {(lv, c) for lv in (8, 10) for c in range(3)}
-        assert set(f_holed.end_mm) == set(f_full.end_mm) - {(10, column)}
-
-
-def test_a_turn_of_the_table_after_the_reference_is_watched_afresh():
-    # A centre block's skill restarts the watches after the push and turns the table half a
-    # turn; a reference taken before the turn compared the pull's frames with another view
-    # (seed 1's L10S1 read 1.06 mm in the first frame after the turn and was stopped).
-    r = _robot()
-    try:
-        w, name = r.world, "L9S1"
-        r.face_block(name)
-        watch = DragWatch(w, name, 1.0, rng=np.random.default_rng(0))
-        truth = TruthDragWatch(w, name, 1.0)
-        t = w.time_s
-        watch(t, 0.0), truth(t, 0.0)
-        watch.restart(), truth.restart()
-        watch(t + 0.05, 0.0), truth(t + 0.05, 0.0)  # the reference, before the turn
-        before = list(watch.faces)
-        r.turn_to(w.tower_yaw_rad() + np.pi)
-        t = w.time_s
-        for i in range(4):
-            watch(t + 0.1 * i, 0.0), truth(t + 0.1 * i, 0.0)
-        assert not any(f in before for f in watch.faces)  # new cameras, aimed after the turn
-        assert [m for _, m in truth.series] == pytest.approx([0.0] * len(truth.series), abs=0.1)
-        assert all(m is not None and m < 0.3 for _, m in watch.series), watch.series
-        assert not watch.triggered and not truth.triggered
-    finally:
-        r.close()
 
 
 def test_a_drag_watch_watches_named_faces_only():
@@ -237,7 +191,7 @@ def test_a_drag_watch_watches_named_faces_only():
 def test_the_near_side_camera_does_not_read_the_pulled_block_as_a_drag():
     # On a side block's own side the pulled level's band is the pulled block: tracks on the
     # gaps beside it moved with it (seed 0's L10S0 came out with the level above still, truth
-    # 0.08 mm, while the near face read 1.14 mm and would have stopped it; now 0.13 mm).
+    # 0.08 mm, while the near face read 1.14 mm and would have stopped it; now 0.22 mm).
     r = _robot()
     try:
         w, name = r.world, "L10S0"
