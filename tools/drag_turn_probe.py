@@ -16,6 +16,7 @@ import pybullet
 
 from jenga_play.drag_watch import DragWatch, TruthDragWatch, side_face
 from jenga_play.game import GameConfig, build_robot
+from jenga_play.skills import block_axis_3d
 from render.appearance import draw_look
 from render.frames import apply_look
 
@@ -33,8 +34,8 @@ for name in ("L9S0", "L9S2", "L10S0", "L10S2"):
     for other in [f"L{lv + d}S{s}" for d in (-1, 1) for s in range(3)]:
         body = w.block_ids[other]
         start, orn = w.block_pose(other)
-        along = np.asarray(pybullet.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 0]
-        ends = [np.asarray(start) + k * along * 0.0375 for k in (-1, 1)]
+        along = block_axis_3d(orn)
+        ends = [np.asarray(start) + k * along * w.spec.block_length_m / 2 for k in (-1, 1)]
         pivot = max(ends, key=lambda e: np.linalg.norm((e - block)[:2]))
         out = []
         for sign in (1, -1):

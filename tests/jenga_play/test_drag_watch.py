@@ -98,8 +98,8 @@ def test_the_near_side_camera_sees_a_block_above_turned_by_its_end_the_far_one_c
     axis = side_face(w, name)[2]
     body = w.block_ids["L10S1"]
     start, orn = w.block_pose("L10S1")
-    along = np.asarray(pybullet.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 0]
-    ends = [np.asarray(start) + k * along * 0.0375 for k in (-1, 1)]
+    along = skills.block_axis_3d(orn)
+    ends = [np.asarray(start) + k * along * w.spec.block_length_m / 2 for k in (-1, 1)]
     block = np.asarray(w.block_pose(name)[0])
     pivot = max(ends, key=lambda e: np.linalg.norm((e - block)[:2]))  # the far end
     read = []
@@ -132,8 +132,8 @@ def _turn_read(robot, name: str, other: str, shift_mm: float = 1.5):
     block = np.asarray(w.block_pose(name)[0])
     body = w.block_ids[other]
     start, orn = w.block_pose(other)
-    along = np.asarray(pybullet.getMatrixFromQuaternion(orn)).reshape(3, 3)[:, 0]
-    ends = [np.asarray(start) + k * along * 0.0375 for k in (-1, 1)]
+    along = skills.block_axis_3d(orn)
+    ends = [np.asarray(start) + k * along * w.spec.block_length_m / 2 for k in (-1, 1)]
     pivot = max(ends, key=lambda e: np.linalg.norm((e - block)[:2]))
     watch = DragWatch(w, name, 1.0, rng=np.random.default_rng(0))
     truth = TruthDragWatch(w, name, 1.0)
