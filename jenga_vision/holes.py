@@ -201,58 +201,125 @@ def trace_hole_rays(
         Labels as :func:`trace_face_rays` gives them.
     """
     F = np.asarray(points_uv_mm, dtype=np.float64).reshape(-1, 2)
-    C = np.asarray(camera_uvd_mm, dtype=np.float64)
     level = np.asarray(level, dtype=np.int64)
     slot = np.asarray(slot, dtype=np.int64)
     if len(F) == 0:
         return np.zeros(0, dtype=np.int64)
-    if not (C[2] < 0):
-        raise JengaError("the camera must be in front of the face")
     if level.min() < 0 or level.max() >= levels:
         raise JengaError(f"hole levels must lie in 0..{levels - 1}")
-    fu, fv = F[:, 0], F[:, 1]
-    su = (fu - C[0]) / -C[2]
-    sv = (fv - C[1]) / -C[2]
-    mid = width_mm / 2.0
-    bounds = np.array([0.0, mid - pitch_mm / 2, mid + pitch_mm / 2, width_mm])
-    # The hole's box: even levels one slot wide and the full depth; odd levels (their front
-    # slot) the full width and one slot deep.
-    even = level % 2 == 0
-    slot_c = np.clip(slot, 0, 2)
-    pos_u = su > 0
-    pos_v = sv > 0
-    u_wall = np.where(
-        even, np.where(pos_u, bounds[slot_c + 1], bounds[slot_c]), np.where(pos_u, width_mm, 0.0)
+    rays = _HoleRays.of(
+        F,
+        level,
+        slot,
+        levels=levels,
+        width_mm=width_mm,
+        level_height_mm=level_height_mm,
+        pitch_mm=pitch_mm,
     )
-    d_hi = np.where(even, width_mm, bounds[1])
-    v_lo = level * level_height_mm
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_u = (u_wall - fu) / su
-        t_v = (np.where(pos_v, v_lo + level_height_mm, v_lo) - fv) / sv
-    t_u = np.where(su != 0, np.maximum(t_u, 0.0), np.inf)
-    t_v = np.where(sv != 0, np.maximum(t_v, 0.0), np.inf)
-    t = np.minimum(np.minimum(t_u, t_v), d_hi)
-    via_u = (t_u <= t_v) & (t_u <= d_hi)
-    via_v = ~via_u & (t_v <= d_hi)
-    u_e = fu + su * t
-    # Through a side wall: a neighbour of the same (even) level, unless it is the tower's edge.
-    nb = np.where(pos_u, slot + 1, slot - 1)
-    side = via_u & even & (nb >= 0) & (nb <= 2)
-    # Through the floor (or the ceiling): the block below (above) where the ray crosses.
-    nl = np.where(pos_v, level + 1, level - 1)
-    along = np.where(nl % 2 == 0, u_e, t)
-    ns = np.clip(np.floor((along - (mid - 1.5 * pitch_mm)) / pitch_mm), 0, 2).astype(np.int64)
-    vert = via_v & (nl >= 0) & (nl < levels) & (u_e >= 0) & (u_e <= width_mm) & (t <= width_mm)
-    # Through the back: an odd level's centre block (recessed front face); an even level's
-    # hole opens at the back of the tower.
-    back = ~via_u & ~via_v & ~even
-    return np.where(
-        side,
-        (level * 3 + nb) * 3 + FACE_SIDE,
-        np.where(
-            vert, (nl * 3 + ns) * 3 + FACE_TOP, np.where(back, (level * 3 + 1) * 3 + FACE_FRONT, -1)
-        ),
-    )
+    return rays.trace(camera_uvd_mm)
+
+
+@dataclass(frozen=True, eq=False)
+class _HoleRays:
+    """What :func:`trace_hole_rays` needs of its points before it knows the camera.
+
+    A face layout's sample points and holes are the same in every frame; only the camera
+    moves, so the layout keeps these and each frame pays for the camera's part alone.
+    """
+
+    fu: np.ndarray
+    fv: np.ndarray
+    level: np.ndarray
+    slot: np.ndarray
+    even: np.ndarray
+    wall_pos: np.ndarray  # the hole box's wall on the +u side, and on the -u side
+    wall_neg: np.ndarray
+    d_hi: np.ndarray
+    v_lo: np.ndarray
+    levels: int
+    width_mm: float
+    level_height_mm: float
+    pitch_mm: float
+
+    @classmethod
+    def of(
+        cls,
+        F: np.ndarray,
+        level: np.ndarray,
+        slot: np.ndarray,
+        *,
+        levels: int,
+        width_mm: float,
+        level_height_mm: float,
+        pitch_mm: float,
+    ) -> _HoleRays:
+        mid = width_mm / 2.0
+        bounds = np.array([0.0, mid - pitch_mm / 2, mid + pitch_mm / 2, width_mm])
+        # The hole's box: even levels one slot wide and the full depth; odd levels (their
+        # front slot) the full width and one slot deep.
+        even = level % 2 == 0
+        slot_c = np.clip(slot, 0, 2)
+        return cls(
+            F[:, 0].copy(),
+            F[:, 1].copy(),
+            level,
+            slot,
+            even,
+            np.where(even, bounds[slot_c + 1], width_mm),
+            np.where(even, bounds[slot_c], 0.0),
+            np.where(even, width_mm, bounds[1]),
+            level * level_height_mm,
+            levels,
+            width_mm,
+            level_height_mm,
+            pitch_mm,
+        )
+
+    def trace(self, camera_uvd_mm: np.ndarray) -> np.ndarray:
+        """The labels of :func:`trace_hole_rays` for a camera at ``camera_uvd_mm``."""
+        C = np.asarray(camera_uvd_mm, dtype=np.float64)
+        if not (C[2] < 0):
+            raise JengaError("the camera must be in front of the face")
+        fu, fv, level, slot = self.fu, self.fv, self.level, self.slot
+        width_mm, pitch_mm, levels = self.width_mm, self.pitch_mm, self.levels
+        su = (fu - C[0]) / -C[2]
+        sv = (fv - C[1]) / -C[2]
+        mid = width_mm / 2.0
+        pos_u = su > 0
+        pos_v = sv > 0
+        u_wall = np.where(pos_u, self.wall_pos, self.wall_neg)
+        d_hi = self.d_hi
+        v_lo = self.v_lo
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t_u = (u_wall - fu) / su
+            t_v = (np.where(pos_v, v_lo + self.level_height_mm, v_lo) - fv) / sv
+        t_u = np.where(su != 0, np.maximum(t_u, 0.0), np.inf)
+        t_v = np.where(sv != 0, np.maximum(t_v, 0.0), np.inf)
+        t = np.minimum(np.minimum(t_u, t_v), d_hi)
+        via_u = (t_u <= t_v) & (t_u <= d_hi)
+        via_v = ~via_u & (t_v <= d_hi)
+        u_e = fu + su * t
+        # Through a side wall: a neighbour of the same (even) level, unless it is the tower's
+        # edge.
+        nb = np.where(pos_u, slot + 1, slot - 1)
+        side = via_u & self.even & (nb >= 0) & (nb <= 2)
+        # Through the floor (or the ceiling): the block below (above) where the ray crosses.
+        nl = np.where(pos_v, level + 1, level - 1)
+        along = np.where(nl % 2 == 0, u_e, t)
+        ns = np.clip(np.floor((along - (mid - 1.5 * pitch_mm)) / pitch_mm), 0, 2).astype(np.int64)
+        vert = via_v & (nl >= 0) & (nl < levels) & (u_e >= 0) & (u_e <= width_mm) & (t <= width_mm)
+        # Through the back: an odd level's centre block (recessed front face); an even level's
+        # hole opens at the back of the tower.
+        back = ~via_u & ~via_v & ~self.even
+        return np.where(
+            side,
+            (level * 3 + nb) * 3 + FACE_SIDE,
+            np.where(
+                vert,
+                (nl * 3 + ns) * 3 + FACE_TOP,
+                np.where(back, (level * 3 + 1) * 3 + FACE_FRONT, -1),
+            ),
+        )
 
 
 @dataclass(frozen=True)
@@ -378,10 +445,6 @@ def _flat_index(face: FaceFrame, uv_mm: np.ndarray, shape: tuple) -> np.ndarray:
     return y * w + x
 
 
-def _sample(image: np.ndarray, face: FaceFrame, uv_mm: np.ndarray) -> np.ndarray:
-    return _take(image, _flat_index(face, uv_mm, image.shape))
-
-
 def _take(image: np.ndarray, flat: np.ndarray) -> np.ndarray:
     """The pixels at row-major indices ``flat``, as float64 (one row per index)."""
     h, w = image.shape[:2]
@@ -429,6 +492,9 @@ class _FaceLayout:
     edges: tuple | None  # _edge_samples(...), or None without outer edges
     flat_in: np.ndarray | None  # pixels of the edges' inner samples
     flat_out: np.ndarray | None  # pixels of the edges' outer samples
+    rays: _HoleRays  # the cell samples' hole rays, all but the camera
+    edge_rays: _HoleRays | None  # the edges' inner samples' hole rays
+    strip_flat: dict  # camera on the right -> pixels of the side-strip samples (or None)
 
 
 _LAYOUTS: dict = {}
@@ -442,6 +508,7 @@ def _face_layout(
         face,
         cells.rect_mm.tobytes(),
         cells.level.tobytes(),
+        cells.slot.tobytes(),
         cells.recessed.tobytes(),
         config,
         shape[:2],
@@ -478,14 +545,35 @@ def _build_layout(
             )
             strips[right] = _grid_points(rects, 1.0, 1.0)[0]
     edges = _edge_samples(cells, np.flatnonzero(visible), config)
-    flat_in = flat_out = None
+    geom = dict(
+        levels=cells.levels,
+        width_mm=cells.width_mm,
+        level_height_mm=cells.height_mm,
+        pitch_mm=cells.pitch_mm,
+    )
+    flat_in = flat_out = edge_rays = None
     if edges is not None:
         flat_in = _flat_index(face, edges[0], shape)
         flat_out = _flat_index(face, edges[1], shape)
+        ec = edges[2]
+        edge_rays = _HoleRays.of(edges[0], cells.level[ec], cells.slot[ec], **geom)
+    rays = _HoleRays.of(pts, cells.level[owner], cells.slot[owner], **geom)
+    strip_flat = {k: None if v is None else _flat_index(face, v, shape) for k, v in strips.items()}
     layout = _FaceLayout(
-        pts, owner, _flat_index(face, pts, shape), strips, edges, flat_in, flat_out
+        pts,
+        owner,
+        _flat_index(face, pts, shape),
+        strips,
+        edges,
+        flat_in,
+        flat_out,
+        rays,
+        edge_rays,
+        strip_flat,
     )
     arrays = [layout.pts, layout.owner, layout.flat, flat_in, flat_out, *strips.values()]
+    arrays += [*strip_flat.values(), *vars(rays).values()]
+    arrays += [*vars(edge_rays).values()] if edge_rays is not None else []
     for a in [*arrays, *(edges or ())]:
         if isinstance(a, np.ndarray):
             a.flags.writeable = False  # shared by every frame of the layout
@@ -560,10 +648,6 @@ def hole_evidence(
     full = np.ones((levels, 3), bool)
     sigma_px = config.blur_sigma_mm / face.mm_per_px
     blurred = gaussian(face_bgr, sigma_px)
-    gray = cv2.cvtColor(blurred, cv2.COLOR_BGR2GRAY)
-    gradient = np.dstack(
-        [cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)]
-    )
     geom = dict(width_mm=cells.width_mm, level_height_mm=cells.height_mm, pitch_mm=cells.pitch_mm)
     block_of_cell = cells.level * 3 + cells.slot
     visible = ~cells.recessed
@@ -576,7 +660,7 @@ def hole_evidence(
     layout = _face_layout(face, cells, config, blurred.shape)
     pts, owner, flat = layout.pts, layout.owner, layout.flat
     col = _take(blurred, flat) + 1.0
-    labels = trace_hole_rays(pts, cam, cells.level[owner], cells.slot[owner], levels=levels, **geom)
+    labels = layout.rays.trace(cam)
     model = None
     near = np.zeros(n, dtype=bool)
     if occupied is not None:
@@ -631,7 +715,7 @@ def hole_evidence(
         scell = np.where(is_side, cell_of_block[np.where(is_side, slab // 3, 0)], -1)
         ok = scell >= 0
         if ok.sum() >= 30:
-            scol = _sample(blurred, face, spts[ok]) + 1.0
+            scol = _take(blurred, layout.strip_flat[bool(cam[0] > cells.width_mm / 2)][ok]) + 1.0
             s_cnt = np.bincount(scell[ok], minlength=n)
             s_sum = _sums(scell[ok], scol, n)
             has = s_cnt >= 10
@@ -692,8 +776,11 @@ def hole_evidence(
         mean = sum_g[rows, j] / table[rows, j, None]
         pred = albedo[w_src[j]] * side_ratio
         wall_error[rows] = np.max(np.abs(np.log(mean / pred)), axis=1)
-        g = _take(gradient, flat)
-        tens = np.column_stack([g[:, 0] * g[:, 0], g[:, 1] * g[:, 1], g[:, 0] * g[:, 1]])
+        # The gradient at the cell samples alone (the wall's grain and coherence).
+        gray = cv2.cvtColor(blurred, cv2.COLOR_BGR2GRAY)
+        gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3).reshape(-1)[flat].astype(np.float64)
+        gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3).reshape(-1)[flat].astype(np.float64)
+        tens = np.column_stack([gx * gx, gy * gy, gx * gy])
         t_sum = _sums(key, tens, n * n_lab).reshape(n, n_lab, 3)[rows, j]
         jxx, jyy, jxy = t_sum[:, 0], t_sum[:, 1], t_sum[:, 2]
         wall_coh[rows] = np.sqrt((jxx - jyy) ** 2 + 4 * jxy**2) / np.maximum(jxx + jyy, 1e-9)
@@ -712,7 +799,7 @@ def hole_evidence(
     if layout.edges is not None:
         inner, outer, ec, group, n_groups, g_cell = layout.edges
         flat_in, flat_out = layout.flat_in, layout.flat_out
-        lab_in = trace_hole_rays(inner, cam, cells.level[ec], cells.slot[ec], levels=levels, **geom)
+        lab_in = layout.edge_rays.trace(cam)
         redo = near[ec]
         if model is not None and redo.any():
             lab_in[redo] = trace_face_rays(

@@ -106,7 +106,7 @@ def edge_profiles(face_gray: np.ndarray, *, sigma_px: float) -> tuple[np.ndarray
         g = gaussian(g, sigma_px)
     gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3)
-    return np.abs(gx), np.abs(gy)
+    return np.abs(gx, out=gx), np.abs(gy, out=gy)
 
 
 def _interp(profile: np.ndarray, pos: np.ndarray) -> np.ndarray:
@@ -158,7 +158,9 @@ def column_offsets_mm(
         return np.zeros(0)
     s = face.mm_per_px
     h, w = gx_abs.shape
-    cum = np.vstack([np.zeros((1, w)), np.cumsum(gx_abs, axis=0, dtype=np.float64)])
+    cum = np.empty((h + 1, w))
+    cum[0] = 0.0
+    np.cumsum(gx_abs, axis=0, dtype=np.float64, out=cum[1:])
     height = r[:, 3] - r[:, 1]
     ya = np.clip(np.rint(r[:, 1] + margin * height).astype(np.int64), 0, h)
     yb = np.clip(np.rint(r[:, 3] - margin * height).astype(np.int64), 0, h)

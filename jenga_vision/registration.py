@@ -106,18 +106,26 @@ def _level_scores(
     max_shift = math.floor(search_mm / mm_per_px)
     shifts = np.arange(-max_shift, max_shift + 1)
     scores = np.zeros((face.levels, len(shifts)))
+    v_mid = (np.arange(face.levels) + 0.5) * lh
+    zero = np.zeros(face.levels)
+    rows_top = strip.mm_to_px(np.column_stack([zero, v_mid + 0.5 * band * lh]))[:, 1]
+    rows_bottom = strip.mm_to_px(np.column_stack([zero, v_mid - 0.5 * band * lh]))[:, 1]
+    y0s = np.maximum(0, np.rint(rows_top).astype(np.int64))
+    y1s = np.maximum(0, np.rint(rows_bottom).astype(np.int64) + 1)
+    # The profile's columns at each boundary of an even (three blocks) and an odd level, at
+    # every shift: one gather per level.
+    last = gx.shape[1] - 1
+    taps = []
+    for bounds in ((0.0, w / 3.0, 2.0 * w / 3.0, w), (0.0, w)):
+        b = np.asarray(bounds)
+        cols = np.rint(strip.mm_to_px(np.column_stack([b, np.zeros_like(b)]))[:, 0])
+        taps.append(np.clip(cols.astype(np.int64)[:, None] + shifts[None, :], 0, last))
     for level in range(face.levels):
-        v_mid = (level + 0.5) * lh
-        v0, v1 = v_mid - 0.5 * band * lh, v_mid + 0.5 * band * lh
-        y0 = max(0, int(np.rint(strip.mm_to_px(np.array([0.0, v1]))[1])))
-        y1 = max(0, int(np.rint(strip.mm_to_px(np.array([0.0, v0]))[1])) + 1)
+        y0, y1 = int(y0s[level]), int(y1s[level])
         if y1 <= y0:
             continue
         profile = gx[y0:y1].mean(axis=0)
-        bounds = (0.0, w / 3.0, 2.0 * w / 3.0, w) if level % 2 == 0 else (0.0, w)
-        for u in bounds:
-            col = int(np.rint(strip.mm_to_px(np.array([u, 0.0]))[0]))
-            scores[level] += profile[np.clip(col + shifts, 0, len(profile) - 1)]
+        scores[level] = profile[taps[level % 2]].sum(axis=0, dtype=np.float64)
     return shifts, scores
 
 
