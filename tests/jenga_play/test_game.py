@@ -23,12 +23,14 @@ from jenga_play.game import (
     fallen_blocks,
     play,
 )
-from jenga_play.opponents import place_exactly
+from jenga_play.opponents import make_opponent, place_exactly
+from jenga_play.rules import legal_moves
 from jenga_play.skills import Robot
 from jenga_play.strategies import Choice, Strategy, View
 from jenga_play.trials import protocol_config, run_trials
 from jenga_vision.errors import JengaError
-from jenga_vision.tower import TowerSpec, full_occupancy
+from jenga_vision.tower import TowerSpec, full_occupancy, parse_block_name
+from render.frames import occupancy_of
 
 
 def test_feasibility_planner_rejects_removals_that_fell_the_copy():
@@ -520,6 +522,43 @@ def test_an_opponents_block_goes_on_top_exactly_and_takes_its_slot_name():
         assert not w.watch(0.5).collapsed
     finally:
         robot.close()
+
+
+def test_the_greedy_opponent_takes_the_least_loaded_legal_block_and_puts_it_on_top():
+    robot = Robot.build(TowerSpec(levels=6), seed=1, settle_s=0.2)
+    try:
+        w = robot.world
+        moves = legal_moves(occupancy_of(w))
+        loads = w.block_loads_N()
+        loosest = min(moves, key=lambda m: (round(loads[m], 3), parse_block_name(m)))
+        # A centre thinner than its sides carries (almost) nothing: that is what a finger finds.
+        assert loads[loosest] < 0.2 * max(loads[m] for m in moves)
+        move = make_opponent("greedy").move(robot, np.random.default_rng(0))
+        assert move is not None and move.block == loosest
+        assert move.outcome == "extracted" and move.placed and not move.collapsed
+        level, slot = parse_block_name(loosest)
+        assert occupancy_of(w)[level][slot] == 0 and w.levels == 7
+        assert not w.watch(0.5).collapsed
+    finally:
+        robot.close()
+
+
+def test_a_versus_game_alternates_robot_and_opponent_and_says_who_felled_the_tower():
+    # Seed 1's 6-level tower: the robot takes the loose centre L2S1; the random opponent's
+    # hand then pulls L1S2, with the whole tower on it and no force limit, and fells it.
+    records = []
+    strategy = _Scripted([Choice("L2S1", max_force_N=0.5)])
+    config = GameConfig(levels=6, perception="truth", max_turns=4, opponent="random")
+    result = play(strategy, config, seed=1, on_attempt=records.append)
+    moves = [(r["mover"], r["block"], r["outcome"], r["collapsed"]) for r in records]
+    assert moves == [
+        ("robot", "L2S1", "extracted", False),
+        ("opponent", "L1S2", "failed", True),
+    ], moves
+    assert records[1]["strategy"] == "random" and "fell" in records[1]["reason"]
+    assert result.extracted == 1 and result.opponent_moves == 1 and result.collapsed
+    assert result.loser == "opponent" and result.end_reason == "the tower collapsed"
+    json.dumps(records)
 
 
 def test_protocols_are_the_papers_set_ups():
