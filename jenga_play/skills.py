@@ -415,6 +415,10 @@ class _TouchedError(Exception):
     """A lowered block came to rest on the tower."""
 
 
+class _LowCarryError(Exception):
+    """A carried block sank too near the tower's top (it slips down in the jaws)."""
+
+
 # ----------------------------------------------------------------------------- the robot
 class Robot:
     """A world with the arm and the turntable: what the skills act on.
@@ -1777,6 +1781,9 @@ def place_on_top(
 _CARRY_CLEARANCE_M = 0.006
 _CARRY_SLACK_M = 0.001
 _CARRY_CLIMBS = 3
+#: While the hand carries the block across, it stops and climbs again whenever the block's
+#: underside comes within this of the top (the block slips on in the jaws after the climbs).
+_CARRY_GUARD_M = 0.002
 
 
 def _level_axis_t(level: int) -> np.ndarray:
@@ -1905,15 +1912,39 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
                 here = robot.tcp()
                 carry_z = here[2] + short
                 robot.move_line([here[0], here[1], carry_z], cfg.near_speed_mps, monitor=rec)
+            # Across to over the slot. The block may go on slipping down after the climbs
+            # (measured, seed 11's 53rd attempt: its underside 6.3 mm under where the climbs
+            # left it, 0.3 mm under a 26-level top, and it swept the top's centre 6 mm off,
+            # a fall): whenever it comes within _CARRY_GUARD_M of the top the hand stops
+            # and climbs back to the clearance before going on.
+            top_z = robot.tower_top_z()  # the tower is frozen while the hand carries
+
+            def guard() -> None:
+                rec()
+                if _underside_z(w, body) < top_z + _CARRY_GUARD_M:
+                    raise _LowCarryError
+
+            for climb in range(_CARRY_CLIMBS + 1):
+                tcp_now, hand_now = arm.tcp_pose()
+                in_hand = hand_now.T @ (w.block_pose(name)[0] - tcp_now)
+                tcp_at = target - hand_then @ in_hand
+                try:
+                    robot.move_line(
+                        [tcp_at[0], tcp_at[1], carry_z],
+                        cfg.carry_speed_mps,
+                        accel_mps2=cfg.carry_accel_mps2,
+                        monitor=guard if climb < _CARRY_CLIMBS else rec,
+                    )
+                    break
+                except _LowCarryError:
+                    robot._target = None  # from where the servos are
+                    here = robot.tcp()
+                    carry_z = here[2] + top_z + _CARRY_CLEARANCE_M - _underside_z(w, body)
+                    robot.move_line([here[0], here[1], carry_z], cfg.near_speed_mps, monitor=rec)
+            # Where the block hangs now decides where the hand goes down.
             tcp_now, hand_now = arm.tcp_pose()
             in_hand = hand_now.T @ (w.block_pose(name)[0] - tcp_now)
             tcp_at = target - hand_then @ in_hand
-            robot.move_line(
-                [tcp_at[0], tcp_at[1], carry_z],
-                cfg.carry_speed_mps,
-                accel_mps2=cfg.carry_accel_mps2,
-                monitor=rec,
-            )
         arm.set_finger_collisions(False, except_bodies=[body])
         # From here the hand works at the top: the levels far under it carry the block and
         # do not move (SkillConfig.place_live_levels).

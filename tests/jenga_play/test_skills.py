@@ -362,6 +362,51 @@ def test_a_block_sitting_off_in_the_jaws_is_still_placed_on_its_slot(monkeypatch
         robot.close()
 
 
+@pytest.mark.parametrize("guarded", [True, False])
+def test_a_block_that_slips_on_in_the_jaws_while_carried_is_lifted_clear_of_the_top(
+    monkeypatch, guarded
+):
+    """The block sinks 7 mm in the jaws just as the hand starts across a full top (seed 11's
+    53rd attempt: it slipped 6.3 mm after the climbs and swept a 26-level top's centre 6 mm
+    off, a fall). The hand stops, climbs back to the clearance and places it; without the
+    guard the block goes across under the top and knocks the top level (measured: L4S0 moved
+    6 mm, a failed placement)."""
+    if not guarded:
+        monkeypatch.setattr(skills, "_CARRY_GUARD_M", -1.0)
+    robot = Robot.build(TowerSpec(levels=5), seed=2)
+    robot.world.remove_block("L2S1")
+    # Home beside a tall tower is below its top: the hand climbs to 6 mm over it to carry.
+    home = skills.home_position
+    monkeypatch.setattr(
+        skills, "home_position", lambda cfg, spec: home(cfg, spec) - np.array([0.0, 0.0, 0.05])
+    )
+    moves = robot.move_line
+    under = []
+
+    def move_line(target, speed, **kw):
+        w = robot.world
+        body = w.block_ids["L2S1"]
+        if speed == robot.config.carry_speed_mps and not under:
+            pos, orn = w.block_pose("L2S1")
+            low = (pos - np.array([0.0, 0.0, 0.007])).tolist()
+            w.client.resetBasePositionAndOrientation(body, low, orn)
+            under.append(robot.tower_top_z() - skills._underside_z(w, body))
+        return moves(target, speed, **kw)
+
+    monkeypatch.setattr(robot, "move_line", move_line)
+    try:
+        r = place_on_top(robot, "L2S1")
+        assert 0 < under[0] < 0.002, under  # the block hung just under the top going across
+        if guarded:
+            assert r.outcome == "placed", r.reason  # measured: 0.01 mm from the slot
+            assert r.alignment["error_mm"] < 0.5
+            assert r.others_max_displacement_m < 0.0005  # measured: 0.04 mm
+        else:
+            assert r.outcome == "failed" or r.others_max_displacement_m > 0.002, r.reason
+    finally:
+        robot.close()
+
+
 def test_a_block_goes_down_onto_the_top_with_the_levels_far_below_pinned():
     """While a block is lowered and let go, levels 1 to (new level - 3) are static
     (``SkillConfig.place_live_levels``); the block lands as it does on a tower all live."""
