@@ -1924,6 +1924,7 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
                 if _underside_z(w, body) < top_z + _CARRY_GUARD_M:
                     raise _LowCarryError
 
+            climbed = False
             for climb in range(_CARRY_CLIMBS + 1):
                 tcp_now, hand_now = arm.tcp_pose()
                 in_hand = hand_now.T @ (w.block_pose(name)[0] - tcp_now)
@@ -1937,14 +1938,17 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
                     )
                     break
                 except _LowCarryError:
+                    climbed = True
                     robot._target = None  # from where the servos are
                     here = robot.tcp()
                     carry_z = here[2] + top_z + _CARRY_CLEARANCE_M - _underside_z(w, body)
                     robot.move_line([here[0], here[1], carry_z], cfg.near_speed_mps, monitor=rec)
-            # Where the block hangs now decides where the hand goes down.
-            tcp_now, hand_now = arm.tcp_pose()
-            in_hand = hand_now.T @ (w.block_pose(name)[0] - tcp_now)
-            tcp_at = target - hand_then @ in_hand
+            if climbed:
+                # The block hangs lower in the jaws than when the hand set off: where it
+                # hangs now decides where the hand goes down.
+                tcp_now, hand_now = arm.tcp_pose()
+                in_hand = hand_now.T @ (w.block_pose(name)[0] - tcp_now)
+                tcp_at = target - hand_then @ in_hand
         arm.set_finger_collisions(False, except_bodies=[body])
         # From here the hand works at the top: the levels far under it carry the block and
         # do not move (SkillConfig.place_live_levels).

@@ -110,6 +110,15 @@ def _tick(original):
     return tick
 
 
+def _line(rec: dict) -> None:
+    """One line per attempt, so a game that goes another way shows where."""
+    print(
+        f"#{rec['attempt']} {rec['mover']} {rec['block']} {rec['outcome']}"
+        f" collapsed={rec['collapsed']}: {rec['reason'][:100]}",
+        flush=True,
+    )
+
+
 def main() -> None:
     """Play to the attempt and print its placement."""
     seed, attempt = int(sys.argv[1]), int(sys.argv[2])
@@ -120,7 +129,7 @@ def main() -> None:
     skills._Recorder.phase = _phase(skills._Recorder.phase)
     skills._Recorder.__call__ = _tick(skills._Recorder.__call__)
     config = protocol_config("kimura2010", max_attempts=attempt)
-    r = game.play(strategy, config, seed=seed)
+    r = game.play(strategy, config, seed=seed, on_attempt=_line)
     print(f"extracted {r.extracted} in {r.attempts} attempts, collapsed {r.collapsed}")
     print(np.round(r.wall_s, 1), "s of wall time")
 
