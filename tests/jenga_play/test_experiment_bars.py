@@ -14,9 +14,11 @@ from jenga_play.report import write_report
 from jenga_play.trials import run_trials
 
 
+@pytest.mark.bar
 @pytest.mark.long
 @pytest.mark.timeout(6 * 3600)
 def test_wang_protocol_with_wang_strategy_extracts_seven_of_eight_on_average(tmp_path):
+    # Measured: mean 6.70 on c5bf657 (7.45 on 8406fd7, before the game's 100 solver iterations).
     summary = run_trials("wang2009", "wang2009", trials=20, out=tmp_path / "w", workers=2)
     write_report(tmp_path / "w")
     extracted = [t["extracted"] for t in summary["trials"]]
@@ -45,8 +47,9 @@ def test_kimura_protocol_with_kimura_strategy_has_a_median_of_13(tmp_path):
     assert statistics.median(t["extracted"] for t in _kimura(tmp_path, "kimura2010")) >= 13
 
 
-@pytest.mark.bar
 @pytest.mark.long
 @pytest.mark.timeout(6 * 3600)
 def test_kimura_protocol_with_combined_strategy_has_a_median_of_30(tmp_path):
+    # Measured: median 30.0 over seeds 0-19, at the bar with no margin; under the 15-minute
+    # cap a count moves with the machine's load (see the README).
     assert statistics.median(t["extracted"] for t in _kimura(tmp_path, "combined")) >= 30
