@@ -1828,6 +1828,14 @@ def _underside_z(world: JengaWorld, body: int) -> float:
     return float(world.client.getAABB(body)[0][2])
 
 
+def _climb(robot: Robot, rise_m: float, rec: _Recorder) -> float:
+    """Take the hand straight up by ``rise_m`` at the near speed; returns its new height."""
+    here = robot.tcp()
+    z = float(here[2] + rise_m)
+    robot.move_line([here[0], here[1], z], robot.config.near_speed_mps, monitor=rec)
+    return z
+
+
 def _rests_at_level(robot: Robot, name: str, level: int) -> bool:
     """Whether block ``name`` lies within half a block height of ``level``'s middle."""
     h = robot.world.spec.block_height_m
@@ -1909,9 +1917,7 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
                 short = robot.tower_top_z() + _CARRY_CLEARANCE_M - _underside_z(w, body)
                 if short <= _CARRY_SLACK_M:
                     break
-                here = robot.tcp()
-                carry_z = here[2] + short
-                robot.move_line([here[0], here[1], carry_z], cfg.near_speed_mps, monitor=rec)
+                carry_z = _climb(robot, short, rec)
             # Across to over the slot. The block may go on slipping down after the climbs
             # (measured, seed 11's 53rd attempt: its underside 6.3 mm under where the climbs
             # left it, 0.3 mm under a 26-level top, and it swept the top's centre 6 mm off,
@@ -1940,9 +1946,8 @@ def _place(robot: Robot, name: str, level: int, slot: int) -> SkillResult:
                 except _LowCarryError:
                     climbed = True
                     robot._target = None  # from where the servos are
-                    here = robot.tcp()
-                    carry_z = here[2] + top_z + _CARRY_CLEARANCE_M - _underside_z(w, body)
-                    robot.move_line([here[0], here[1], carry_z], cfg.near_speed_mps, monitor=rec)
+                    short = top_z + _CARRY_CLEARANCE_M - _underside_z(w, body)
+                    carry_z = _climb(robot, short, rec)
             if climbed:
                 # The block hangs lower in the jaws than when the hand set off: where it
                 # hangs now decides where the hand goes down.

@@ -200,15 +200,10 @@ def trace_hole_rays(
     numpy.ndarray of int
         Labels as :func:`trace_face_rays` gives them.
     """
-    F = np.asarray(points_uv_mm, dtype=np.float64).reshape(-1, 2)
-    level = np.asarray(level, dtype=np.int64)
-    slot = np.asarray(slot, dtype=np.int64)
-    if len(F) == 0:
+    if len(points_uv_mm) == 0:
         return np.zeros(0, dtype=np.int64)
-    if level.min() < 0 or level.max() >= levels:
-        raise JengaError(f"hole levels must lie in 0..{levels - 1}")
     rays = _HoleRays.of(
-        F,
+        points_uv_mm,
         level,
         slot,
         levels=levels,
@@ -253,6 +248,16 @@ class _HoleRays:
         level_height_mm: float,
         pitch_mm: float,
     ) -> _HoleRays:
+        """The camera-free part of the rays through points ``F`` in the holes of blocks.
+
+        ``level`` and ``slot`` name each point's removed block; a level outside the tower
+        raises :class:`JengaError`.
+        """
+        F = np.asarray(F, dtype=np.float64).reshape(-1, 2)
+        level = np.asarray(level, dtype=np.int64)
+        slot = np.asarray(slot, dtype=np.int64)
+        if len(level) and (level.min() < 0 or level.max() >= levels):
+            raise JengaError(f"hole levels must lie in 0..{levels - 1}")
         mid = width_mm / 2.0
         bounds = np.array([0.0, mid - pitch_mm / 2, mid + pitch_mm / 2, width_mm])
         # The hole's box: even levels one slot wide and the full depth; odd levels (their
@@ -707,7 +712,8 @@ def hole_evidence(
 
     # Side-to-front shading, measured on the tower's own side beside the face (the camera's
     # side): each block's side against its front cell.
-    spts = layout.strips[bool(cam[0] > cells.width_mm / 2)]
+    camera_right = bool(cam[0] > cells.width_mm / 2)
+    spts = layout.strips[camera_right]
     side_ratio = None
     if spts is not None:
         slab = trace_face_rays(spts, cam, full, **geom)
@@ -715,7 +721,7 @@ def hole_evidence(
         scell = np.where(is_side, cell_of_block[np.where(is_side, slab // 3, 0)], -1)
         ok = scell >= 0
         if ok.sum() >= 30:
-            scol = _take(blurred, layout.strip_flat[bool(cam[0] > cells.width_mm / 2)][ok]) + 1.0
+            scol = _take(blurred, layout.strip_flat[camera_right][ok]) + 1.0
             s_cnt = np.bincount(scell[ok], minlength=n)
             s_sum = _sums(scell[ok], scol, n)
             has = s_cnt >= 10

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
-
 from jenga_play import game, skills
 from jenga_play.trials import protocol_config
 from jenga_vision.tower import parse_block_name
@@ -131,7 +129,7 @@ def main() -> None:
     config = protocol_config("kimura2010", max_attempts=attempt)
     r = game.play(strategy, config, seed=seed, on_attempt=_line)
     print(f"extracted {r.extracted} in {r.attempts} attempts, collapsed {r.collapsed}")
-    print(np.round(r.wall_s, 1), "s of wall time")
+    print(f"{r.wall_s:.1f} s of wall time")
 
 
 if __name__ == "__main__":
